@@ -1,0 +1,58 @@
+"""Expose the fields of a frozen config dataclass as CLI options (`--prefix-field-name`) and build
+the config back from parsed arguments, so every documented field is settable from the CLI."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from typing import Any
+
+from aa_viz.config import field_docs
+from aa_viz.errors import OptionError
+
+
+def _dest(prefix: str, name: str) -> str:
+    return f"{prefix}_{name}" if prefix else name
+
+
+def _parse_tuple(text: str, default: tuple) -> tuple:
+    kind = type(default[0]) if default else str
+    try:
+        return tuple(kind(part.strip()) for part in text.split(",") if part.strip())
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated {kind.__name__}") from err
+
+
+def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
+    """Add one option per field of `cls` (defaults None: unset options keep the config default)."""
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    group = parser.add_argument_group(f"{cls.__name__} ({cls.__doc__ or ''})".strip())
+    for f in dataclasses.fields(cls):
+        flag = "--" + _dest(prefix, f.name).replace("_", "-")
+        default = f.default if f.default is not dataclasses.MISSING else None
+        help_text = f"{docs.get(f.name, '')} [default: {default}]".replace("%", "%%")
+        kwargs: dict[str, Any] = {"dest": _dest(prefix, f.name), "default": None, "help": help_text}
+        if isinstance(default, bool):
+            kwargs["type"] = lambda s: s.lower() in ("1", "true", "yes", "on")
+        elif isinstance(default, tuple):
+            kwargs["type"] = lambda s, d=default: _parse_tuple(s, d)
+        elif typing.get_origin(hints.get(f.name)) is typing.Literal:
+            kwargs["choices"] = list(typing.get_args(hints[f.name]))
+        elif default is not None:
+            kwargs["type"] = type(default)
+        group.add_argument(flag, **kwargs)
+
+
+def config_from_args(cls: type, args: argparse.Namespace, prefix: str = "", base: Any = None) -> Any:
+    """Build `cls` from `base` (or its defaults) with every option the user set."""
+    changes = {}
+    for f in dataclasses.fields(cls):
+        value = getattr(args, _dest(prefix, f.name), None)
+        if value is not None:
+            changes[f.name] = value
+    try:
+        return dataclasses.replace(base, **changes) if base is not None else cls(**changes)
+    except (TypeError, ValueError) as err:
+        raise OptionError(f"options of {cls.__name__}", str(err), "see --help for each field") from err
