@@ -36,14 +36,38 @@ class FollowingConfig:
 
 @dataclass(frozen=True)
 class StylesConfig:
-    """Rule-based classifier thresholds (paper Sec. III-A; style targets after Kesting et al. 2008)."""
+    """Rule-based classifier thresholds (paper Sec. III-A, Kesting et al. 2008; rule table: aa_viz.styles)."""
 
     headway_aggressive: float = 1.0
-    """[s] aggressive drivers keep a headway at or below this (Sec. III-A, Kesting et al. 2008)."""
+    """[s] aggressive drivers keep a headway at or below this; the edge between branches H1
+    (headway <= this) and H2 (Sec. III-A, Kesting et al. 2008)."""
     headway_normal: float = 1.5
-    """[s] normal drivers aim for about this headway (Sec. III-A, Kesting et al. 2008)."""
-    headway_conservative: float = 1.8
-    """[s] conservative drivers keep at least this headway (Sec. III-A, Kesting et al. 2008)."""
+    """[s] normal drivers aim for about this headway; the edge between branches H2 (headway <= this)
+    and H3. Conservative drivers aim for 1.8 s and above, a target inside H3 that the tree reaches
+    by its H3 leaves, not by a split (Sec. III-A, Kesting et al. 2008)."""
+    rel_v_deadband: float = 0.3
+    """[m/s] the gap counts as steady while |rel_v| <= this, closing below -this, opening above.
+    Our choice (a little above highD's speed noise)."""
+    accel_deadband: float = 0.1
+    """[m/s^2] ego and lead accelerations count as matched while |lead_a - ego_a| <= this. Our choice
+    (it puts the acceleration modes of the tags near the paper's -0.2 / 0 / +0.2, Sec. IV-B)."""
+    horizon: float = 2.0
+    """[s] anticipation horizon tau: an acceleration difference that works against the current
+    rel_v reverses it when rel_v + tau * (lead_a - ego_a) leaves the closing (opening) band.
+    Our choice (Sec. III-A: the difference anticipates the coming change of rel_v)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.headway_aggressive < self.headway_normal:
+            raise OptionError(
+                "options headway_aggressive / headway_normal",
+                f"need 0 < {self.headway_aggressive} < {self.headway_normal}",
+                "give a smaller aggressive than normal headway, both in seconds",
+            )
+        for name in ("rel_v_deadband", "accel_deadband"):
+            if not getattr(self, name) >= 0.0:
+                raise OptionError(f"option {name}", "must be >= 0", "give a non-negative dead band")
+        if not self.horizon > 0.0:
+            raise OptionError("option horizon", "must be > 0", "give the anticipation horizon in seconds")
 
 
 @dataclass(frozen=True)
@@ -54,6 +78,15 @@ class TraceLabelConfig:
     """[-] the largest share must reach this for a label; otherwise the label is null. Our choice."""
     tie_break: tuple[str, ...] = ("normal", "conservative", "aggressive")
     """order that breaks ties between equal largest shares. Our choice."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.min_share <= 1.0:
+            raise OptionError("option min_share", f"{self.min_share} is not in [0, 1]", "give a share from 0 to 1")
+        if sorted(self.tie_break) != sorted(STYLES):
+            raise OptionError(
+                "option tie_break", f"{','.join(self.tie_break)!r} is not an order of the three styles",
+                f"list each of {', '.join(STYLES)} once, e.g. normal,conservative,aggressive",
+            )
 
 
 @dataclass(frozen=True)
@@ -79,6 +112,9 @@ class RegressorConfig:
     split_by: Literal["trace", "row"] = "trace"
     """the paper does not say; by trace (no trace crosses splits) by default, by row as an option."""
     seed: int = 0
+    """seed of the row split (by="row"), weight initialisation and batch order."""
+    max_train_rows: int = 0
+    """[rows] cap on training rows, a seeded random subset (0: all). Our choice; the quick profile sets it."""
 
 
 # Table I, per style.
@@ -87,6 +123,38 @@ REGRESSOR_PRESETS: dict[str, RegressorConfig] = {
     "normal": RegressorConfig(hidden=(256, 256, 128), batch_size=64),
     "conservative": RegressorConfig(hidden=(256, 128, 64), batch_size=64),
 }
+
+QUICK_REGRESSOR = {"max_epochs": 8, "max_train_rows": 12_000, "lr": 1e-3}
+"""Changes of the `quick` profile (all three styles on the bundled sample in well under 2 min on
+2 cores): fewer epochs, a row cap, and a 10x learning rate to make up for them. Our choice."""
+
+
+def regressor_preset(style: str, profile: Profile = "paper") -> RegressorConfig:
+    """Table I config of `style`; with profile "quick" the QUICK_REGRESSOR changes applied."""
+    if style not in REGRESSOR_PRESETS:
+        raise OptionError(f"style {style!r}", "is not a driving style", f"use one of: {', '.join(STYLES)}")
+    cfg = REGRESSOR_PRESETS[style]
+    return dataclasses.replace(cfg, **QUICK_REGRESSOR) if profile == "quick" else cfg
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """IDM-MAE / Gipps calibration (paper Sec. IV-C, "IDM-MAE": parameters chosen to minimise the MAE)."""
+
+    objective: Literal["open_loop", "closed_loop"] = "open_loop"
+    """open_loop: MAE [m/s^2] of predicted vs measured ego acceleration on the style's training rows
+    (the paper's IDM-MAE); closed_loop: RMSE [m] of the simulated gap along the style's training traces."""
+    population: int = 32
+    """candidate parameter vectors per generation of differential evolution. Our choice."""
+    generations: int = 40
+    """differential-evolution generations of the global stage. Our choice."""
+    search_rows: int = 50_000
+    """[rows] random subset on which the global stage runs; the polish then uses all rows. Our choice."""
+    search_traces: int = 48
+    """[traces] random subset of training traces for the closed-loop objective. Our choice."""
+    polish_iterations: int = 300
+    """bounded Nelder-Mead iterations of the polish on all rows (0: none). Our choice."""
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -103,6 +171,20 @@ class EnvConfig:
     """[m/s^2 per step] limit on the change between consecutive actions (Sec. III-C, Salles et al. 2022)."""
     omega: float = 1.0
     """[s] safety headway: cost psi = 1 when headway < omega (Eq. 6, Sec. IV-D)."""
+    headway_cap: float = 10.0
+    """[s] the headway the agent observes (and the regressor receives) is capped here, so a nearly
+    stopped ego (headway = gap / 0.1 m/s) does not feed huge inputs. Our choice."""
+    limit_start_episode: int = 100
+    """[episodes] curriculum (Sec. III-C: "initial episodes allow unrestricted changes"): before this many
+    finished training episodes any change within [a_min, a_max] is allowed. Default: the end of the
+    100 random exploration episodes (Table III). Our choice."""
+    limit_ramp_episodes: int = 200
+    """[episodes] curriculum: from limit_start_episode the change limit tightens linearly from
+    a_max - a_min (no limit) to max_delta_a over this many episodes; 0 switches it on at once. Our choice."""
+    episode_steps: int = 0
+    """[steps] 0: a training episode runs a whole trace from its start to its end (Sec. IV-D). N > 0:
+    it runs a window of at most N steps from a random start in the trace (the human's state there),
+    for long traces. Evaluation and inference always run whole traces. Our choice."""
 
 
 @dataclass(frozen=True)
@@ -127,6 +209,51 @@ class SACConfig:
     """environment transitions between gradient updates (Table III)."""
     cost_threshold: float = 0.1
     """constraint threshold b on the violation rate (Table III, Eq. 8)."""
+    tau: float = 0.005
+    """[-] soft target-network update rate (SAC defaults, Haarnoja et al. 2018; Ha et al. 2020)."""
+    initial_alpha: float = 1.0
+    """[-] initial entropy temperature, tuned automatically from there (Haarnoja et al. 2018, CleanRL)."""
+    target_entropy: float = -1.0
+    """[nats] entropy target of the temperature tuning: -dim(A) = -1 (Haarnoja et al. 2018)."""
+    initial_lambda: float = 0.5
+    """[-] initial normalised Lagrange multiplier lambda = sigmoid(logit) in (0, 1) (Roy et al. 2021
+    start from an even weighting). Ego_DRL fixes lambda at 0 instead."""
+    lambda_lr: float = 0.05
+    """[-] dual-ascent step on the multiplier logit per finished episode, times (violation rate - b)
+    (Roy et al. 2021 use gradient ascent on the logit; the step size is our choice)."""
+
+
+@dataclass(frozen=True)
+class AgentTrainingConfig:
+    """How long and how an agent trains (paper Sec. IV-D; lengths are ours: the paper trains "until
+    satisfactory and stable rewards are achieved")."""
+
+    episodes: int = 3000
+    """[episodes] training episodes per agent, each on one random training trace (Sec. IV-D). Our choice."""
+    n_envs: int = 16
+    """[traces] traces stepped in parallel by the batched environment during collection. Our choice;
+    Table III's "update every 5 transitions" is kept by doing n_envs / 5 updates per batched step."""
+    eval_every: int = 100
+    """[episodes] evaluation on the validation traces every this many training episodes (Sec. IV-D)."""
+    checkpoint_every: int = 100
+    """[episodes] a resumable checkpoint every this many training episodes. Our choice."""
+    seed: int = 0
+    """seed of torch's generator (environment traces, exploration, mini-batches)."""
+    ego_drl_styles: tuple[str, ...] = STYLES
+    """styles that also get the unconstrained Ego_DRL baseline (lambda = 0; Sec. IV-D)."""
+
+
+# `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
+# `quick` trains the three styles and Ego_DRL (aggressive) on the bundled sample in a few minutes.
+AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
+    "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
+    "quick": (
+        SACConfig(buffer_size=200_000, random_episodes=40, lambda_lr=0.1),
+        EnvConfig(limit_start_episode=40, limit_ramp_episodes=100, episode_steps=250),
+        AgentTrainingConfig(episodes=300, eval_every=100, checkpoint_every=100,
+                            ego_drl_styles=("aggressive",)),
+    ),
+}
 
 
 def replace(cfg: Any, **changes: Any) -> Any:
@@ -158,8 +285,12 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 __all__ = [
+    "AGENT_PROFILES",
+    "QUICK_REGRESSOR",
     "REGRESSOR_PRESETS",
     "STYLES",
+    "AgentTrainingConfig",
+    "CalibrationConfig",
     "EnvConfig",
     "FollowingConfig",
     "Profile",
@@ -169,5 +300,6 @@ __all__ = [
     "TraceLabelConfig",
     "field",
     "field_docs",
+    "regressor_preset",
     "replace",
 ]

@@ -121,6 +121,19 @@ class Run:
         path.mkdir(parents=True, exist_ok=True)
         return path
 
+    def write_figure(self, fig: Any, name: str, formats: tuple[str, ...] = ("png", "pdf")) -> list[Path]:
+        """Save a matplotlib figure as `figures/<name>.<fmt>` (atomically, each format) and close it."""
+        import matplotlib.pyplot as plt
+
+        paths = []
+        for fmt in formats:
+            target = self.subdir("figures") / f"{name}.{fmt}"
+            with atomic_path(target) as tmp:
+                fig.savefig(tmp, format=fmt, bbox_inches="tight")
+            paths.append(target)
+        plt.close(fig)
+        return paths
+
     def write_json(self, relpath: str, data: Any) -> Path:
         return write_text_atomic(self.path / relpath, json.dumps(_jsonable(data), indent=2) + "\n")
 

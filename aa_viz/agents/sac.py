@@ -1,0 +1,106 @@
+"""The SAC-Lagrangian agent (paper Sec. III-C, Table III; Ha et al. 2020, Roy et al. 2021): twin reward
+critics and a cost critic, a squashed-Gaussian actor, automatic entropy tuning and the multiplier."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import torch
+
+from aa_viz.agents.lagrange import LagrangeMultiplier
+from aa_viz.agents.networks import Actor, CriticEnsemble
+from aa_viz.config import EnvConfig, SACConfig
+from aa_viz.env import OBS_NAMES, OBS_SCALE
+
+
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with one fused kernel per step over all of an optimiser's tensors."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+class SACLagrangian:
+    """Actor, critics (+ targets), temperature and Lagrange multiplier, with the update of one mini-batch.
+
+    Losses, with lambda the normalised multiplier and alpha the temperature:
+      critics: (Q_r1,2(s, a) - y_r)^2 + (Q_c(s, a) - y_c)^2,
+               y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')),
+               y_c = c + gamma (1 - d) Q_c'(s', a'),  a' ~ pi(.|s');
+      actor:   alpha log pi(a|s) - (1 - lambda) min Q_r1,2(s, a) + lambda Q_c(s, a),  a ~ pi(.|s);
+      alpha:   -log alpha (log pi(a|s) + target_entropy)  (Haarnoja et al. 2018).
+    `constrained=False` is Ego_DRL: lambda fixed at 0."""
+
+    def __init__(self, cfg: SACConfig = SACConfig(), env_cfg: EnvConfig = EnvConfig(), constrained: bool = True):
+        self.cfg, self.env_cfg, self.constrained = cfg, env_cfg, constrained
+        self.a_bound = env_cfg.a_max  # the action range is symmetric, [-4, 4] m/s^2
+        self.obs_scale = torch.tensor(OBS_SCALE, dtype=torch.float32)
+        self.actor = Actor(len(OBS_NAMES), cfg.actor_hidden, self.a_bound)
+        self.critics = CriticEnsemble(len(OBS_NAMES) + 1, cfg.critic_hidden)
+        self.targets = copy.deepcopy(self.critics).requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), requires_grad=True)
+        self.lagrange = LagrangeMultiplier(cfg.initial_lambda, cfg.lambda_lr, cfg.cost_threshold, fixed=not constrained)
+        # The temperature shares the actor's Adam (same lr; its loss has no gradient in the actor).
+        self.actor_opt = adam([*self.actor.parameters(), self.log_alpha], cfg.lr)
+        self.critic_opt = adam(self.critics.parameters(), cfg.lr)
+
+    def scale(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.to(torch.float32) / self.obs_scale
+
+    def critic_input(self, obs_n: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.cat([obs_n, (action / self.a_bound).unsqueeze(-1)], dim=-1)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """Accelerations [N] (float64, m/s^2) for states obs [N, 6]."""
+        obs_n = self.scale(obs)
+        action = self.actor.greedy(obs_n) if deterministic else self.actor.sample(obs_n)[0]
+        return action.to(torch.float64)
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One gradient step of critics, actor and temperature on a mini-batch; soft target update."""
+        cfg, lam = self.cfg, self.lagrange.value.to(torch.float32)
+        obs_n, next_n = self.scale(batch["obs"]), self.scale(batch["next_obs"])
+        alpha = self.log_alpha.detach().exp()
+        with torch.no_grad():
+            next_a, next_logp = self.actor.sample(next_n)
+            q_next = self.targets(self.critic_input(next_n, next_a))
+            live = cfg.gamma * (1.0 - batch["terminated"])
+            y_r = batch["reward"] + live * (torch.minimum(q_next[0], q_next[1]) - alpha * next_logp)
+            y_c = batch["cost"] + live * q_next[2]
+            target = torch.stack([y_r, y_r, y_c])  # Q_r1, Q_r2 regress on y_r, Q_c on y_c
+        q = self.critics(self.critic_input(obs_n, batch["action"]))
+        critic_loss = (q - target).pow(2).mean(dim=1).sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        action, logp = self.actor.sample(obs_n)
+        q_pi = self.critics(self.critic_input(obs_n, action), frozen=True)
+        actor_loss = (alpha * logp - (1.0 - lam) * torch.minimum(q_pi[0], q_pi[1]) + lam * q_pi[2]).mean()
+        alpha_loss = -(self.log_alpha * (logp.detach() + cfg.target_entropy)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        (actor_loss + alpha_loss).backward()  # disjoint parameters: one backward, one fused step
+        self.actor_opt.step()
+
+        with torch.no_grad():
+            torch._foreach_lerp_(list(self.targets.parameters()), list(self.critics.parameters()), cfg.tau)
+        return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(), "alpha": alpha}
+
+    def state_dict(self) -> dict:
+        """Everything an exact resume needs (networks, targets, optimisers, temperature, multiplier)."""
+        return {
+            "actor": self.actor.state_dict(), "critics": self.critics.state_dict(),
+            "targets": self.targets.state_dict(), "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "lagrange": self.lagrange.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critics.load_state_dict(state["critics"])
+        self.targets.load_state_dict(state["targets"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.lagrange.load_state_dict(state["lagrange"])

@@ -1,0 +1,296 @@
+"""Car-following trace extraction (paper Sec. IV-A): follower/leader pairs from tracks, the paper's
+filters, resampling to the analysis step dt, lagged lead features, and what each filter removed."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import polars as pl
+
+from aa_viz.config import FollowingConfig
+from aa_viz.errors import OptionError
+from data_adapters.errors import DuplicateKeyError, EmptySelectionError, InvalidValueError
+from data_adapters.schema import FOLLOWING, PAIRS, PairData, conform, require_columns
+
+# Columns interpolated onto the resampling grid; every other column is constant within a
+# trace (or taken from the source sample at or before the grid point).
+MOVING = ("t", "ego_x", "ego_v", "ego_a", "lead_x", "lead_v", "lead_a", "gap")
+COUNT_SCHEMA = {
+    "filter": pl.String, "vehicles_removed": pl.Int64, "traces_removed": pl.Int64,
+    "rows_removed": pl.Int64, "vehicles_left": pl.Int64, "traces_left": pl.Int64,
+    "rows_left": pl.Int64,
+}
+# What to change when a filter leaves nothing.
+FIXES = {
+    "input": "check --path / --recordings: the source holds no rows",
+    "vehicle_class": "widen --vehicle-classes (e.g. car,truck)",
+    "lane_change": "use --lane-change split to keep the pieces between lane changes",
+    "no_leader": "no follower has its leader present at the same frame; check the leader ids",
+    "leader_change": "no leader is followed long enough; lower --min-duration-s",
+    "data_gap": "raise --max-gap-s to bridge longer holes",
+    "min_speed": "lower --min-speed",
+    "resample": "choose a --dt no longer than the traces",
+    "lag_warmup": "lower --min-duration-s: every trace is shorter than three steps",
+    "min_duration": "lower --min-duration-s",
+}
+
+
+@dataclass(frozen=True)
+class FollowingResult:
+    """Extracted traces and the per-filter bookkeeping a user checks first."""
+
+    following: pl.DataFrame
+    """FOLLOWING columns, then the extra per-pair metadata columns of the source's pairs."""
+    counts: pl.DataFrame
+    """one row per filter, in order: filter, vehicles/traces/rows removed, and left after it."""
+
+
+# --- pairs -------------------------------------------------------------------------------
+def pairs_from_tracks(tracks: pl.LazyFrame) -> pl.LazyFrame:
+    """PAIRS from a TRACKS table: each follower row joined to its leader's row at the same
+    (recording_id, frame). Rows without a leader (or whose leader is absent at that frame) are
+    kept with null lead columns, so extraction can count them; src_* columns are carried.
+
+    Collects `tracks`. When every vehicle's rows are contiguous and one per frame (highD's
+    layout), the leader's row is found by arithmetic (first row + frame offset) and gathered;
+    otherwise, by a hash join."""
+    df = tracks.collect()
+    extra = [c for c in df.columns if c.startswith("src_")]
+    ego = df.select(
+        "recording_id", pl.col("vehicle_id").alias("follower_id"), "leader_id", "frame", "t",
+        *(pl.col(src).alias(dst) for dst, src in (("ego_x", "x"), ("ego_v", "v"), ("ego_a", "a"),
+                                                   ("ego_length", "length"))),
+        "lane_id", "vehicle_class", *extra,
+    )
+    lead = _lead_by_row(df)
+    if lead is None:
+        lead = ego.select("recording_id", "leader_id", "frame").join(
+            df.select("recording_id", "frame", pl.col("vehicle_id").alias("leader_id"),
+                      *(pl.col(c).alias(f"lead_{c}") for c in LEAD)),
+            on=["recording_id", "leader_id", "frame"], how="left", maintain_order="left",
+        ).select(f"lead_{c}" for c in LEAD)
+    pairs = pl.concat([ego, lead], how="horizontal")
+    gap = pl.col("lead_x") - pl.col("ego_x") - (pl.col("ego_length") + pl.col("lead_length")) / 2
+    return conform(pairs.lazy().with_columns(gap=gap), PAIRS)
+
+
+LEAD = ("x", "v", "a", "length")  # the leader's TRACKS columns that PAIRS carries as lead_*
+
+
+def _lead_by_row(df: pl.DataFrame) -> pl.DataFrame | None:
+    """lead_* columns by row arithmetic, or None when some vehicle's rows are not contiguous
+    with one row per frame (then the arithmetic would point at the wrong rows)."""
+    rows = df.select("recording_id", "vehicle_id", "frame").with_row_index("row")
+    first = rows.group_by("recording_id", "vehicle_id").agg(
+        row0=pl.col("row").first(), f0=pl.col("frame").first(), n=pl.len(),
+        dense=(pl.col("row").last() - pl.col("row").first() + 1 == pl.len())
+        & (pl.col("frame").last() - pl.col("frame").first() + 1 == pl.len())
+        & (pl.col("frame").diff().drop_nulls() == 1).all(),
+    )
+    if not first["dense"].all():
+        return None
+    look = df.select("recording_id", "leader_id", "frame").join(
+        first, left_on=["recording_id", "leader_id"], right_on=["recording_id", "vehicle_id"],
+        how="left", maintain_order="left")
+    offset = pl.col("frame") - pl.col("f0")
+    index = look.select(pl.when((offset >= 0) & (offset < pl.col("n")))
+                        .then(pl.col("row0").cast(pl.Int64) + offset)).to_series()
+    return df.select(pl.col(c).gather(index).alias(f"lead_{c}") for c in LEAD)
+
+
+# --- loading -----------------------------------------------------------------------------
+def _load(data: PairData) -> pl.DataFrame:
+    """Collect the pairs sorted by (recording, follower, frame) with `vid` (vehicle index) and
+    `piece` (trace index, one per vehicle so far); reject NaN/inf and duplicate frames."""
+    where = f"{data.source} pairs"
+    require_columns(data.pairs.collect_schema(), PAIRS, where, check_dtypes=False)
+    key = ["recording_id", "follower_id"]
+    new_vehicle = pl.any_horizontal(pl.col(c).ne_missing(pl.col(c).shift(1)) for c in key)
+    df = conform(data.pairs, PAIRS).collect()
+    if not _grouped(df, new_vehicle):  # track sources arrive grouped: no sort, no copy
+        df = df.sort([*key, "frame"])
+    df = df.with_columns(vid=new_vehicle.cum_sum().cast(pl.Int64)).with_columns(piece="vid")
+    floats = [c for c, t in PAIRS.items() if t == pl.Float64]
+    bad = df.select((~pl.col(c).is_finite()).sum() for c in floats).row(0, named=True)
+    for name in (c for c in floats if bad[c]):
+        row = df.filter(~pl.col(name).is_finite()).row(0, named=True)
+        raise InvalidValueError(
+            f"{where}: column {name!r} (recording {row['recording_id']}, follower "
+            f"{row['follower_id']}, frame {row['frame']})", f"is {row[name]} ({bad[name]} rows)",
+            "repair or drop those rows in the source; values must be finite",
+        )
+    dup = (pl.col("vid") == pl.col("vid").shift(1)) & (pl.col("frame") == pl.col("frame").shift(1))
+    if df.select(dup.any()).item():
+        row = df.filter(dup).row(0, named=True)
+        raise DuplicateKeyError(
+            f"{where}: recording {row['recording_id']}, follower {row['follower_id']}, "
+            f"frame {row['frame']}", "appears twice", "keep one row per follower and frame",
+        )
+    return df
+
+
+def _grouped(df: pl.DataFrame, new_vehicle: pl.Expr) -> bool:
+    """True when each follower's rows are contiguous with frames increasing (a valid order for
+    extraction, e.g. highD's id-then-frame order), so sorting can be skipped."""
+    runs = df.select(
+        runs=new_vehicle.sum(), back=(~new_vehicle & (pl.col("frame").diff() <= 0)).any(),
+        vehicles=pl.struct("recording_id", "follower_id").n_unique(),
+    ).row(0, named=True)
+    return not runs["back"] and runs["runs"] == runs["vehicles"]
+
+
+def _split(df: pl.DataFrame, brk: pl.Expr) -> pl.DataFrame:
+    """Start a new trace where the trace changes or `brk` holds (rows stay in their order)."""
+    new = pl.col("piece").ne_missing(pl.col("piece").shift(1)) | brk.fill_null(False)
+    return df.with_columns(piece=new.cum_sum().cast(pl.Int64))
+
+
+def _changed(col: str) -> pl.Expr:
+    return pl.col(col) != pl.col(col).shift(1)
+
+
+# --- filters (each: frame sorted by vid, frame -> frame) ---------------------------------
+def _vehicle_class(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    classes = [c.lower() for c in cfg.vehicle_classes]
+    return df.filter(pl.col("vehicle_class").str.to_lowercase().is_in(classes))
+
+
+def _lane_change(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    changed = (_changed("lane_id") & ~_changed("vid")).fill_null(False)
+    if cfg.lane_change == "split":
+        return _split(df, changed)
+    return df.filter(~changed.any().over("vid"))
+
+
+def _no_leader(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    return df.filter(pl.col("leader_id").is_not_null() & pl.col("lead_x").is_not_null())
+
+
+def _leader_change(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    return _split(df, _changed("leader_id"))
+
+
+def _data_gap(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    hole = pl.col("frame").diff() / hz > cfg.max_gap_s + 1e-9
+    return _split(df, hole)
+
+
+def _min_speed(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    fast = pl.col("ego_v") >= cfg.min_speed
+    return _split(df, fast != fast.shift(1)).filter(fast)
+
+
+def _resample(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    """Grid points pos = f0 + n * dt * hz [source frames] from each trace's first frame f0 to
+    its last; values interpolated linearly between the samples around each point, inside the
+    trace only. When dt * hz is an integer k, the points are every k-th frame and, where that
+    frame exists, its values are copied exactly."""
+    ratio = cfg.dt * hz
+    ratio = float(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 else ratio
+    spans = df.group_by("piece", maintain_order=True).agg(
+        f0=pl.col("frame").first(), f1=pl.col("frame").last())
+    count = ((pl.col("f1") - pl.col("f0")) / ratio + 1e-9).floor().cast(pl.Int64) + 1
+    grid = (spans.select("piece", "f0", n=pl.int_ranges(0, count, dtype=pl.Int32))
+            .explode("n").select("piece", "n", pos=pl.col("f0") + pl.col("n") * ratio))
+    src = df.with_columns(pos_src=pl.col("frame").cast(pl.Float64))
+    lo = grid.join_asof(src, left_on="pos", right_on="pos_src", by="piece", strategy="backward",
+                        check_sortedness=False)
+    if lo.select((pl.col("pos_src") == pl.col("pos")).all()).item():
+        return lo.drop("pos", "pos_src")
+    hi = grid.join_asof(src.select("piece", "pos_src", *MOVING), left_on="pos",
+                        right_on="pos_src", by="piece", strategy="forward",
+                        check_sortedness=False)
+    both = lo.hstack(hi.select(pl.col("pos_src", *MOVING).name.suffix("_hi")))
+    span = pl.col("pos_src_hi") - pl.col("pos_src")
+    w = pl.when(span > 0).then((pl.col("pos") - pl.col("pos_src")) / span).otherwise(0.0)
+    moved = [pl.col(c) + w * (pl.col(f"{c}_hi") - pl.col(c)) for c in MOVING]
+    return both.with_columns(moved).drop("pos", "pos_src", "pos_src_hi",
+                                         *(f"{c}_hi" for c in MOVING))
+
+
+def _lag_warmup(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    """Derived features and the lead's state at t - dt, t - 2 dt; the first two steps of each
+    trace have no lags and are dropped, so step 0 is the third grid point."""
+    return df.with_columns(
+        headway=pl.when(pl.col("ego_v") > 0).then(pl.col("gap") / pl.col("ego_v")),
+        rel_v=pl.col("lead_v") - pl.col("ego_v"),
+        lead_a_lag1=pl.col("lead_a").shift(1), lead_a_lag2=pl.col("lead_a").shift(2),
+        lead_v_lag1=pl.col("lead_v").shift(1), lead_v_lag2=pl.col("lead_v").shift(2),
+        step=(pl.col("n") - 2).cast(pl.Int32),
+    ).filter(pl.col("n") >= 2)
+
+
+def _min_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    span = pl.col("t").max().over("piece") - pl.col("t").min().over("piece")
+    return df.filter(span >= cfg.min_duration_s - 1e-9)
+
+
+FILTERS: tuple[tuple[str, Callable[[pl.DataFrame, FollowingConfig, float], pl.DataFrame]], ...] = (
+    ("vehicle_class", _vehicle_class), ("lane_change", _lane_change), ("no_leader", _no_leader),
+    ("leader_change", _leader_change), ("data_gap", _data_gap), ("min_speed", _min_speed),
+    ("resample", _resample), ("lag_warmup", _lag_warmup), ("min_duration", _min_duration),
+)
+
+
+# --- driver ------------------------------------------------------------------------------
+def _check(cfg: FollowingConfig, hz: float) -> None:
+    """OptionError for a step, rate or threshold that cannot work."""
+    for name, value, low in (("dt", cfg.dt, 0.0), ("min-duration-s", cfg.min_duration_s, None),
+                             ("max-gap-s", cfg.max_gap_s, None)):
+        if not (value > 0 if low is not None else value >= 0):
+            raise OptionError(f"option --{name}", f"is {value}, must be "
+                              f"{'> 0' if low is not None else '>= 0'}", "give a valid value")
+    if not hz > 0:
+        raise OptionError("source rate", f"is {hz} Hz, must be > 0", "fix the source's frame rate")
+
+
+def _tally(name: str, df: pl.DataFrame, before: tuple[int, int, int] | None) -> dict:
+    left = (df["vid"].n_unique(), df["piece"].n_unique(), df.height)
+    before = before or left
+    return {"filter": name, **{f"{k}_removed": b - a for k, b, a in
+                               zip(("vehicles", "traces", "rows"), before, left, strict=True)},
+            "vehicles_left": left[0], "traces_left": left[1], "rows_left": left[2]}
+
+
+def _finish(df: pl.DataFrame, source: str) -> pl.DataFrame:
+    """trace_id = "{source}:{recording_id}:{follower_id:04d}:{k}", k = the piece's index among
+    the follower's kept traces in time order; FOLLOWING columns first, extras after."""
+    k = pl.col("piece").rank("dense").over("vid") - 1
+    trace_id = pl.format("{}:{}:{}:{}", pl.lit(source), "recording_id",
+                         pl.col("follower_id").cast(pl.String).str.zfill(4), k)
+    drop = {"vid", "piece", "n", "frame", "lane_id"}
+    out = conform(df.lazy().with_columns(trace_id=trace_id), FOLLOWING)
+    return out.select([c for c in out.collect_schema().names() if c not in drop]).collect()
+
+
+def extract_following(data: PairData, cfg: FollowingConfig | None = None) -> FollowingResult:
+    """Car-following traces of `data` at cfg.dt, with the count of what each filter removed.
+
+    In order: vehicle class; lane changes (drop the vehicle, or split); rows without a leader
+    present; leader change (splits); holes longer than cfg.max_gap_s (split; shorter ones are
+    bridged by interpolation); ego speed below cfg.min_speed (rows dropped, trace split);
+    resampling onto the dt grid aligned to each trace's start; the first two steps of every
+    trace (their lags t - dt, t - 2 dt are undefined) are dropped; traces shorter than
+    cfg.min_duration_s (last t - first t of what is kept) are dropped. Raises
+    EmptySelectionError naming the filter that removed the last rows."""
+    cfg = cfg or FollowingConfig()
+    _check(cfg, data.hz)
+    df = _load(data)
+    rows = [_tally("input", df, None)]
+    for name, step in (("input", None), *FILTERS):
+        if step is not None:
+            df = step(df, cfg, data.hz)
+            rows.append(_tally(name, df, tuple(rows[-1][k] for k in
+                                               ("vehicles_left", "traces_left", "rows_left"))))
+        if df.height == 0:
+            counts = pl.DataFrame(rows, schema=COUNT_SCHEMA)
+            raise EmptySelectionError(
+                f"filter {name!r}", f"removed the last rows ({_summary(counts)})", FIXES[name])
+    return FollowingResult(_finish(df, data.source), pl.DataFrame(rows, schema=COUNT_SCHEMA))
+
+
+def _summary(counts: pl.DataFrame) -> str:
+    """"rows left: input 1000 > vehicle_class 1000 > ...", the path to the empty result."""
+    steps = (f"{r['filter']} {r['rows_left']}" for r in counts.iter_rows(named=True))
+    return "rows left: " + " > ".join(steps)

@@ -1,0 +1,61 @@
+"""Streamlit cache wrappers around `aa_viz.explore` for the explorer's pages, keyed on the run
+path, the tags file's modification time and frozen configs, so a rerun reuses finished work."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import polars as pl
+import streamlit as st
+
+from aa_viz import explore
+from aa_viz.explore import ExplorerConfig, FilterChoices, StyleView, TagFilter
+
+RUN_KEY = "explorer_run"
+
+
+def current_run() -> str:
+    """The run folder the entry script resolved for this rerun (set before the page runs)."""
+    return st.session_state[RUN_KEY]
+
+
+def stamp(path: str) -> int:
+    """[ns] modification time of the run's tags.parquet: a re-classified run is reloaded."""
+    return (Path(path) / "tags.parquet").stat().st_mtime_ns
+
+
+@st.cache_resource(show_spinner="Building the bundled sample run (first start only)…")
+def sample_run_path() -> str:
+    return str(explore.sample_run().path)
+
+
+@st.cache_resource(show_spinner="Loading tags…", max_entries=2)
+def _view(path: str, mtime_ns: int) -> pl.DataFrame:
+    # A resource, not data: the table is shared as is (millions of rows are never copied).
+    return explore.load_view(path)
+
+
+def view(path: str) -> pl.DataFrame:
+    return _view(path, stamp(path))
+
+
+@st.cache_data(max_entries=8)
+def choices(path: str, mtime_ns: int) -> FilterChoices:
+    return explore.filter_choices(_view(path, mtime_ns))
+
+
+@st.cache_data(max_entries=64, show_spinner="Binning…")
+def stats(path: str, mtime_ns: int, chosen: TagFilter, cfg: ExplorerConfig) -> StyleView:
+    return explore.style_view(_view(path, mtime_ns), chosen, cfg)
+
+
+@st.cache_data(max_entries=64)
+def traces(path: str, mtime_ns: int, search: str, labels: tuple[str, ...], limit: int) -> pl.DataFrame:
+    return explore.find_traces(path, search, labels, limit)
+
+
+@st.cache_data(max_entries=32)
+def trace(path: str, mtime_ns: int, trace_id: str, cfg: ExplorerConfig) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """(series, bands) of one trace."""
+    rows = explore.trace_rows(path, trace_id)
+    return explore.trace_series(rows, cfg), explore.tag_bands(rows)

@@ -1,0 +1,109 @@
+"""Altair charts of the explorer, drawn from small binned tables (never raw rows), in the one
+style palette of `aa_viz.palette` so a style has the same colour on every page."""
+
+from __future__ import annotations
+
+import altair as alt
+import polars as pl
+
+from aa_viz.config import STYLES
+from aa_viz.palette import SERIES_COLORS, STYLE_COLORS
+
+STYLE_SCALE = alt.Scale(domain=list(STYLES), range=[STYLE_COLORS[s] for s in STYLES])
+# [s] the headway each style aims for: 1 s or below, about 1.5 s, 1.8 s and above (Sec. III-A,
+# after Kesting et al. 2008).
+TARGET_HEADWAYS = {"aggressive": 1.0, "normal": 1.5, "conservative": 1.8}
+SERIES = ("ego", "lead", "headway", "gap")
+SERIES_SCALE = alt.Scale(domain=list(SERIES), range=[SERIES_COLORS[0], SERIES_COLORS[1], "#000000", "#000000"])
+
+
+def pdf_chart(pdf: pl.DataFrame, x_title: str, height: int = 260) -> alt.Chart:
+    """Overlaid per-style PDFs (style, bin_center, density) as lines, like the paper's Fig. 3."""
+    return (
+        alt.Chart(pdf.select("style", "bin_center", "density"), height=height)
+        .mark_line(interpolate="step-after", strokeWidth=2)
+        .encode(
+            x=alt.X("bin_center:Q", title=x_title),
+            y=alt.Y("density:Q", title="PDF"),
+            color=alt.Color("style:N", scale=STYLE_SCALE, title="style"),
+            tooltip=["style", alt.Tooltip("bin_center:Q", format=".2f"), alt.Tooltip("density:Q", format=".3f")],
+        )
+    )
+
+
+def shares_chart(summary: pl.DataFrame, height: int = 220) -> alt.Chart:
+    """Braking and accelerating shares of each style's actions, as grouped bars."""
+    long = summary.select("style", braking="share_braking", accelerating="share_accelerating").unpivot(
+        index="style", variable_name="action", value_name="share",
+    )
+    return (
+        alt.Chart(long, height=height)
+        .mark_bar()
+        .encode(
+            x=alt.X("action:N", title=None, axis=alt.Axis(labelAngle=0)),
+            xOffset=alt.XOffset("style:N", sort=list(STYLES)),
+            y=alt.Y("share:Q", title="share of the style's actions", axis=alt.Axis(format="%")),
+            color=alt.Color("style:N", scale=STYLE_SCALE, title="style"),
+            tooltip=["style", "action", alt.Tooltip("share:Q", format=".1%")],
+        )
+    )
+
+
+def trace_chart(series: pl.DataFrame, bands: pl.DataFrame, panels: list[str], width: int = 760) -> alt.VConcatChart:
+    """The tag strip above one panel per quantity, sharing the time axis."""
+    strip = tag_strip(bands).properties(width=width)
+    stack = [trace_panel(series, bands, panel).properties(width=width) for panel in panels]
+    return alt.vconcat(strip, *stack, spacing=12).resolve_scale(x="shared", color="independent")
+
+
+def trace_panel(series: pl.DataFrame, bands: pl.DataFrame, panel: str, height: int = 140) -> alt.LayerChart:
+    """One quantity of a trace over time with each style's tagged stretches as coloured bands."""
+    lines = (
+        alt.Chart(series.filter(pl.col("panel") == panel))
+        .mark_line(strokeWidth=1.8)
+        .encode(
+            x=alt.X("t:Q", title="t [s]" if panel.startswith("acceleration") else None),
+            y=alt.Y("value:Q", title=panel, scale=alt.Scale(zero=False)),
+            color=alt.Color("series:N", scale=SERIES_SCALE, title="vehicle",
+                            legend=alt.Legend() if panel.startswith("speed") else None),
+            tooltip=["series", alt.Tooltip("t:Q", format=".2f"), alt.Tooltip("value:Q", format=".2f")],
+        )
+    )
+    shaded = (
+        alt.Chart(bands)
+        .mark_rect(opacity=0.15)
+        .encode(
+            x="t_start:Q", x2="t_end:Q",
+            color=alt.Color("style:N", scale=STYLE_SCALE, title="tag",
+                            legend=alt.Legend() if panel.startswith("headway") else None),
+            tooltip=["style", alt.Tooltip("t_start:Q", format=".2f"), alt.Tooltip("t_end:Q", format=".2f")],
+        )
+    )
+    layers = [shaded, lines]
+    if panel == "headway [s]":
+        layers.append(target_headways())
+    return alt.layer(*layers, height=height).resolve_scale(color="independent")
+
+
+def tag_strip(bands: pl.DataFrame, height: int = 90) -> alt.Chart:
+    """Each style's tagged stretches on its own row, so double-tagged actions stay readable."""
+    return (
+        alt.Chart(bands, height=height)
+        .mark_rect()
+        .encode(
+            x=alt.X("t_start:Q", title=None), x2="t_end:Q",
+            y=alt.Y("style:N", scale=alt.Scale(domain=list(STYLES)), title="tags"),
+            color=alt.Color("style:N", scale=STYLE_SCALE, legend=None),
+            tooltip=["style", alt.Tooltip("t_start:Q", format=".2f"), alt.Tooltip("t_end:Q", format=".2f")],
+        )
+    )
+
+
+def target_headways() -> alt.Chart:
+    """Dashed horizontal rules at each style's target headway (Sec. III-A, Kesting et al. 2008)."""
+    targets = pl.DataFrame({"style": list(TARGET_HEADWAYS), "headway": list(TARGET_HEADWAYS.values())})
+    return (
+        alt.Chart(targets)
+        .mark_rule(strokeDash=[4, 3], opacity=0.8)
+        .encode(y="headway:Q", color=alt.Color("style:N", scale=STYLE_SCALE, legend=None))
+    )

@@ -1,0 +1,100 @@
+"""SAC-Lagrangian updates per second: a plain eager PyTorch implementation (three separate critic MLPs,
+three Adam optimisers, per-parameter soft update) against ours (critic ensemble, fused Adam)."""
+
+from __future__ import annotations
+
+import copy
+import time
+
+import torch
+from torch import nn
+
+from aa_viz.agents.buffer import ReplayBuffer
+from aa_viz.agents.networks import Actor, mlp
+from aa_viz.agents.sac import SACLagrangian
+from aa_viz.config import SACConfig
+
+OBS_DIM, BATCH, UPDATES, WARMUP = 6, 128, 400, 30
+
+
+class PlainSACLagrangian:
+    """The baseline: CleanRL-style SAC with a cost critic and a sigmoid multiplier, nothing fused."""
+
+    def __init__(self, cfg: SACConfig = SACConfig()) -> None:
+        self.cfg = cfg
+        self.actor = Actor(OBS_DIM, cfg.actor_hidden, 4.0)
+        self.qs = [mlp((OBS_DIM + 1, *cfg.critic_hidden, 1)) for _ in range(3)]
+        self.targets = [copy.deepcopy(q) for q in self.qs]
+        self.log_alpha = torch.zeros((), requires_grad=True)
+        self.q_opt = torch.optim.Adam([p for q in self.qs[:2] for p in q.parameters()], lr=cfg.lr)
+        self.c_opt = torch.optim.Adam(self.qs[2].parameters(), lr=cfg.lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+        self.lam = 0.5
+
+    def update(self, b: dict[str, torch.Tensor]) -> None:
+        cfg, alpha = self.cfg, self.log_alpha.exp().item()
+        with torch.no_grad():
+            a2, logp2 = self.actor.sample(b["next_obs"])
+            x2 = torch.cat([b["next_obs"], a2.unsqueeze(-1)], -1)
+            t = [q(x2).squeeze(-1) for q in self.targets]
+            y_r = b["reward"] + cfg.gamma * (1 - b["terminated"]) * (torch.min(t[0], t[1]) - alpha * logp2)
+            y_c = b["cost"] + cfg.gamma * (1 - b["terminated"]) * t[2]
+        x = torch.cat([b["obs"], b["action"].unsqueeze(-1)], -1)
+        q = [m(x).squeeze(-1) for m in self.qs]
+        q_loss = nn.functional.mse_loss(q[0], y_r) + nn.functional.mse_loss(q[1], y_r)
+        c_loss = nn.functional.mse_loss(q[2], y_c)
+        self.q_opt.zero_grad()
+        q_loss.backward()
+        self.q_opt.step()
+        self.c_opt.zero_grad()
+        c_loss.backward()
+        self.c_opt.step()
+        a, logp = self.actor.sample(b["obs"])
+        xa = torch.cat([b["obs"], a.unsqueeze(-1)], -1)
+        qa = [m(xa).squeeze(-1) for m in self.qs]
+        actor_loss = (alpha * logp - (1 - self.lam) * torch.min(qa[0], qa[1]) + self.lam * qa[2]).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        alpha_loss = (-self.log_alpha.exp() * (logp.detach() + cfg.target_entropy)).mean()
+        self.alpha_opt.zero_grad()
+        alpha_loss.backward()
+        self.alpha_opt.step()
+        with torch.no_grad():
+            for q, t in zip(self.qs, self.targets, strict=True):
+                for p, tp in zip(q.parameters(), t.parameters(), strict=True):
+                    tp.data.copy_(cfg.tau * p.data + (1 - cfg.tau) * tp.data)
+
+
+def filled_buffer(n: int = 20_000) -> ReplayBuffer:
+    buf = ReplayBuffer(n, OBS_DIM)
+    buf.add(obs=torch.randn(n, OBS_DIM), action=torch.rand(n) * 8 - 4, reward=torch.randn(n),
+            cost=(torch.rand(n) < 0.2).float(), next_obs=torch.randn(n, OBS_DIM), terminated=torch.zeros(n))
+    return buf
+
+
+def updates_per_second(agent, buf: ReplayBuffer) -> float:
+    for _ in range(WARMUP):
+        agent.update(buf.sample(BATCH))
+    start = time.perf_counter()
+    for _ in range(UPDATES):
+        agent.update(buf.sample(BATCH))
+    return UPDATES / (time.perf_counter() - start)
+
+
+def main() -> None:
+    torch.manual_seed(0)
+    buf = filled_buffer()
+    plain = ours = 0.0
+    for _ in range(3):  # interleaved, best of three: the machine is shared
+        plain = max(plain, updates_per_second(PlainSACLagrangian(), buf))
+        ours = max(ours, updates_per_second(SACLagrangian(), buf))
+    print(f"torch threads: {torch.get_num_threads()}, batch {BATCH}, {UPDATES} updates per measurement")
+    print(f"plain eager SAC-Lagrangian: {plain:8.1f} updates/s")
+    print(f"aa_viz SAC-Lagrangian:      {ours:8.1f} updates/s")
+    print(f"{ours / plain:.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,332 @@
+"""highD reader: the release-1.0 layout (XX_tracks.csv, XX_tracksMeta.csv, XX_recordingMeta.csv)
+turned into the canonical TRACKS table, with every value validated and bad input named."""
+
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+
+import polars as pl
+
+from data_adapters.errors import (
+    DtypeError,
+    DuplicateKeyError,
+    InputError,
+    InvalidValueError,
+    MissingColumnError,
+    MissingFileError,
+    TimeOrderError,
+)
+from data_adapters.schema import TRACKS
+
+ATTRIBUTION = (
+    "highD dataset (Krajewski et al. 2018, https://www.highd-dataset.com), "
+    "non-commercial research use; cite the highD paper."
+)
+
+# XX_tracks.csv, the official columns and their types (ids: 0 = no such neighbour).
+TRACKS_CSV: dict[str, pl.DataType] = {
+    "frame": pl.Int64, "id": pl.Int64,
+    "x": pl.Float64, "y": pl.Float64,  # [m] upper-left corner of the bounding box, image axes
+    "width": pl.Float64, "height": pl.Float64,  # [m] length along the road, vehicle width
+    "xVelocity": pl.Float64, "yVelocity": pl.Float64,  # [m/s] along the image axes
+    "xAcceleration": pl.Float64, "yAcceleration": pl.Float64,  # [m/s^2] along the image axes
+    "frontSightDistance": pl.Float64, "backSightDistance": pl.Float64,  # [m]
+    "dhw": pl.Float64, "thw": pl.Float64, "ttc": pl.Float64,  # [m], [s], [s]; 0 = undefined
+    "precedingXVelocity": pl.Float64,  # [m/s]
+    "precedingId": pl.Int64, "followingId": pl.Int64,
+    "leftPrecedingId": pl.Int64, "leftAlongsideId": pl.Int64, "leftFollowingId": pl.Int64,
+    "rightPrecedingId": pl.Int64, "rightAlongsideId": pl.Int64, "rightFollowingId": pl.Int64,
+    "laneId": pl.Int32,
+}
+# The tracks columns this reader uses; only these are parsed into memory.
+USED = ("frame", "id", "x", "y", "width", "height", "xVelocity", "xAcceleration",
+        "dhw", "thw", "ttc", "precedingId", "laneId")
+# Columns that enter a computation and must be finite.
+FINITE = ("x", "y", "width", "height", "xVelocity", "xAcceleration")
+
+TRACKS_META_CSV: dict[str, pl.DataType] = {
+    "id": pl.Int64, "width": pl.Float64, "height": pl.Float64,
+    "initialFrame": pl.Int64, "finalFrame": pl.Int64, "numFrames": pl.Int64,
+    "class": pl.String, "drivingDirection": pl.Int32,  # "Car" | "Truck"; 1: toward -x, 2: toward +x
+    "traveledDistance": pl.Float64, "minXVelocity": pl.Float64, "maxXVelocity": pl.Float64,
+    "meanXVelocity": pl.Float64, "minDHW": pl.Float64, "minTHW": pl.Float64, "minTTC": pl.Float64,
+    "numLaneChanges": pl.Int32,
+}
+RECORDING_META_CSV: dict[str, pl.DataType] = {
+    "id": pl.Int64, "frameRate": pl.Float64,  # [Hz]
+    "locationId": pl.Int64, "speedLimit": pl.Float64, "month": pl.String, "weekDay": pl.String,
+    "startTime": pl.String, "duration": pl.Float64, "totalDrivenDistance": pl.Float64,
+    "totalDrivenTime": pl.Float64, "numVehicles": pl.Int64, "numCars": pl.Int64,
+    "numTrucks": pl.Int64, "upperLaneMarkings": pl.String, "lowerLaneMarkings": pl.String,
+}
+KINDS = ("tracks", "tracksMeta", "recordingMeta")
+
+
+# --- files -------------------------------------------------------------------------------
+def list_recordings(path: str | Path) -> list[str]:
+    """The recording ids ("01", "02", ...) that have an XX_tracks.csv in the folder `path`."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise MissingFileError(
+            f"highD folder {str(folder)!r}", "does not exist or is not a folder",
+            "pass --path pointing at highD's data/ folder (the one holding 01_tracks.csv)",
+        )
+    ids = sorted(p.name.removesuffix("_tracks.csv") for p in folder.glob("*_tracks.csv"))
+    if not ids:
+        raise MissingFileError(
+            f"highD folder {str(folder)!r}", "holds no XX_tracks.csv file",
+            "pass the folder that holds 01_tracks.csv, 01_tracksMeta.csv, 01_recordingMeta.csv",
+        )
+    return ids
+
+
+def select_recordings(path: str | Path, recordings: list[str] | None = None) -> list[str]:
+    """Recording ids to read: all when `recordings` is None; "1" and 1 both mean "01"."""
+    available = list_recordings(path)
+    if recordings is None:
+        return available
+    chosen = [str(r).strip().zfill(2) for r in recordings]
+    for rec in chosen:
+        if rec not in available:
+            raise MissingFileError(
+                f"{Path(path) / f'{rec}_tracks.csv'}", f"recording {rec!r} is not in the folder",
+                f"choose among {', '.join(available)}",
+            )
+    return list(dict.fromkeys(chosen))
+
+
+def recording_files(path: str | Path, rec: str) -> dict[str, Path]:
+    """The three files of one recording; MissingFileError names a missing companion file."""
+    files = {kind: Path(path) / f"{rec}_{kind}.csv" for kind in KINDS}
+    for kind, file in files.items():
+        if not file.is_file():
+            raise MissingFileError(
+                str(file), f"missing (every XX_tracks.csv needs its {rec}_{kind}.csv beside it)",
+                "copy the complete highD recording (tracks, tracksMeta, recordingMeta) into the folder",
+            )
+    return files
+
+
+def input_files(path: str | Path, recordings: list[str] | None = None) -> list[Path]:
+    """Every file the chosen recordings are read from, for the manifest's hashes."""
+    recs = select_recordings(path, recordings)
+    return [f for rec in recs for f in recording_files(path, rec).values()]
+
+
+# --- parsing -----------------------------------------------------------------------------
+def _header(file: Path, expected: dict[str, pl.DataType]) -> list[str]:
+    """The file's column names; MissingColumnError names a missing or misspelt one."""
+    with open(file, encoding="utf-8", errors="replace") as f:
+        header = [name.strip().lstrip("\ufeff") for name in f.readline().rstrip("\r\n").split(",")]
+    for name in expected:
+        if name not in header:
+            near = difflib.get_close_matches(name, header, n=1)
+            hint = f" (found {near[0]!r}: misspelt?)" if near else ""
+            raise MissingColumnError(
+                f"{file}: column {name!r}", f"missing{hint}",
+                f"the header must hold the official highD columns: {', '.join(expected)}",
+            )
+    return header
+
+
+def _scan(file: Path, expected: dict[str, pl.DataType], columns: tuple[str, ...] | None = None,
+          as_text: bool = False) -> pl.LazyFrame:
+    """Lazy scan with explicit dtypes (unknown extra columns as text), with `line` = file line."""
+    header = _header(file, expected)
+    schema = {n: pl.String if as_text else expected.get(n, pl.String) for n in header}
+    lf = pl.scan_csv(file, schema=schema, row_index_name="line", row_index_offset=2)
+    return lf.select(["line", *(columns or expected)])
+
+
+def _bad_value(file: Path, expected: dict[str, pl.DataType], columns: tuple[str, ...] | None,
+               err: Exception) -> InputError:
+    """Name the column and line of the first value that does not parse as its dtype."""
+    try:
+        text = _scan(file, expected, columns, as_text=True).collect()
+    except pl.exceptions.PolarsError:
+        return DtypeError(str(file), f"is not a well-formed CSV ({str(err).splitlines()[0]})",
+                          "check that every row has as many comma-separated fields as the header")
+    for name in columns or expected:
+        parsed = pl.col(name).str.strip_chars().cast(expected[name], strict=False)
+        bad = text.filter(pl.col(name).is_not_null() & parsed.is_null())
+        if bad.height:
+            value, line = bad[name][0], bad["line"][0]
+            return DtypeError(
+                f"{file}: column {name!r}, line {line}", f"value {value!r} is not {expected[name]}",
+                "fix or remove that row; highD files hold numbers only, except class and the meta text",
+            )
+    return DtypeError(str(file), f"could not be parsed as CSV ({str(err).splitlines()[0]})",
+                      "check that the file is a complete, comma-separated highD file")
+
+
+def _collect_file(file: Path, expected: dict[str, pl.DataType],
+                  columns: tuple[str, ...] | None = None) -> pl.DataFrame:
+    """Parse one file; a value of the wrong type or a ragged row raises DtypeError naming it."""
+    try:
+        return _scan(file, expected, columns).collect()
+    except pl.exceptions.NoDataError as err:
+        raise InvalidValueError(str(file), "is empty", "copy the complete file again") from err
+    except pl.exceptions.PolarsError as err:
+        raise _bad_value(file, expected, columns, err) from err
+
+
+def _check_filled(frame: pl.DataFrame, files: list[Path], columns: tuple[str, ...],
+                  finite: tuple[str, ...]) -> None:
+    """InvalidValueError naming the first empty (null) value, or NaN/inf in a `finite` column.
+    `frame` holds the rows of `files` (column `rec` indexes them when there are several)."""
+    def bad(name: str) -> pl.Expr:
+        return pl.col(name).is_null() | (~pl.col(name).is_finite() if name in finite else False)
+
+    counts = frame.select(bad(c).sum().alias(c) for c in columns).row(0, named=True)
+    for name in (c for c in columns if counts[c]):
+        row = frame.filter(bad(name)).row(0, named=True)
+        value = row[name]
+        raise InvalidValueError(
+            f"{files[row.get('rec', 0)]}: column {name!r}, line {row['line']}",
+            f"{'is empty' if value is None else f'is {value}'} ({counts[name]} such rows)",
+            "remove or repair those rows; every value must be a finite number",
+        )
+
+
+# --- meta --------------------------------------------------------------------------------
+def read_recording_meta(path: str | Path, recordings: list[str] | None = None) -> pl.DataFrame:
+    """One row per recording (official columns) plus `recording_id`; frameRate must be > 0."""
+    frames = []
+    for rec in select_recordings(path, recordings):
+        file = recording_files(path, rec)["recordingMeta"]
+        meta = _collect_file(file, RECORDING_META_CSV)
+        _check_filled(meta, [file], ("id", "frameRate"), ("frameRate",))
+        if meta.height != 1 or meta["frameRate"][0] <= 0:
+            raise InvalidValueError(
+                f"{file}: column 'frameRate'", "must be one row with a positive frame rate [Hz]",
+                "copy the recording's original recordingMeta file (highD: one row, frameRate 25)",
+            )
+        frames.append(meta.drop("line").with_columns(recording_id=pl.lit(rec)))
+    return pl.concat(frames)
+
+
+def read_meta(path: str | Path, recordings: list[str] | None = None) -> pl.DataFrame:
+    """One row per vehicle: the official tracksMeta columns plus `recording_id` and the
+    recording's `frameRate` [Hz]. class must be set; drivingDirection 1 or 2."""
+    rates = read_recording_meta(path, recordings).select("recording_id", "frameRate")
+    frames = []
+    for rec in rates["recording_id"]:
+        file = recording_files(path, rec)["tracksMeta"]
+        meta = _collect_file(file, TRACKS_META_CSV)
+        _check_filled(meta, [file], ("id", "class", "drivingDirection"), ())
+        wrong = meta.filter(~pl.col("drivingDirection").is_in([1, 2]))
+        if wrong.height:
+            raise InvalidValueError(
+                f"{file}: column 'drivingDirection', line {wrong['line'][0]}",
+                f"is {wrong['drivingDirection'][0]}, expected 1 (toward -x) or 2 (toward +x)",
+                "copy the recording's original tracksMeta file",
+            )
+        dup = meta.filter(pl.col("id").is_duplicated())
+        if dup.height:
+            raise DuplicateKeyError(
+                f"{file}: column 'id', line {dup['line'][0]}",
+                f"vehicle {dup['id'][0]} is listed more than once", "keep one row per vehicle id",
+            )
+        frames.append(meta.drop("line").with_columns(recording_id=pl.lit(rec)))
+    return pl.concat(frames).join(rates, on="recording_id", how="left")
+
+
+# --- tracks ------------------------------------------------------------------------------
+def _load_raw(path: str | Path, recs: list[str]) -> pl.DataFrame:
+    """The used tracks columns of every chosen recording, parsed in parallel; `rec` = index."""
+    files = [recording_files(path, rec)["tracks"] for rec in recs]
+    plans = [_scan(f, TRACKS_CSV, USED).with_columns(rec=pl.lit(i, pl.Int32))
+             for i, f in enumerate(files)]
+    try:
+        return pl.concat(plans).collect()
+    except pl.exceptions.PolarsError:
+        for file in files:  # error path only: find the file and line that failed
+            _collect_file(file, TRACKS_CSV, USED)
+        raise
+
+
+def _order_checks(raw: pl.DataFrame) -> tuple[pl.Expr, pl.Expr]:
+    """Boolean row expressions (duplicate (id, frame), frame going backwards within an id).
+    Adjacent-row tests when each vehicle's rows are contiguous (highD's layout), else per group."""
+    key = pl.col("rec").cast(pl.Int64) * (1 << 40) + pl.col("id")
+    counts = raw.select(runs=(key != key.shift(1)).fill_null(True).sum(), ids=key.n_unique())
+    if counts["runs"][0] == counts["ids"][0]:
+        same = (key == key.shift(1)).fill_null(False)
+        return (same & (pl.col("frame") == pl.col("frame").shift(1)),
+                same & (pl.col("frame") < pl.col("frame").shift(1)))
+    return (pl.struct(key, "frame").is_duplicated(),
+            (pl.col("frame").diff().over(key) < 0).fill_null(False))
+
+
+def _check_tracks(raw: pl.DataFrame, meta: pl.DataFrame, files: list[Path]) -> None:
+    """One aggregate pass over the parsed tracks; on a problem, name the file, column and line."""
+    dup, back = _order_checks(raw)
+    _check_filled(raw, files, USED, FINITE)
+    flags = raw.select(dup=dup.any(), back=back.any()).row(0)
+    for flag, expr, cls, problem, fix in (
+        (flags[0], dup, DuplicateKeyError, "appears twice", "keep one row per (id, frame)"),
+        (flags[1], back, TimeOrderError, "frame goes backwards",
+         "sort the file by id, then frame (highD's own order)"),
+    ):
+        if flag:
+            row = raw.filter(expr).row(0, named=True)
+            raise cls(f"{files[row['rec']]}: line {row['line']} (id {row['id']}, frame {row['frame']})",
+                      problem, fix)
+    known = meta.select(rec=pl.col("recording_index"), id=pl.col("id"))
+    orphans = raw.select("rec", "id", "line").join(known, on=["rec", "id"], how="anti")
+    if orphans.height:
+        row = orphans.row(0, named=True)
+        raise InvalidValueError(
+            f"{files[row['rec']]}: column 'id', line {row['line']}",
+            f"vehicle {row['id']} has no row in its tracksMeta file",
+            "use the tracksMeta file that belongs to this tracks file",
+        )
+
+
+def _to_tracks(raw: pl.LazyFrame, meta: pl.LazyFrame) -> pl.LazyFrame:
+    """Bounding box -> centre, length, width; drivingDirection 1 rotated by 180 degrees (x and y
+    negated, velocity and acceleration signs flipped) so x grows forward and v >= 0 for both."""
+    sign = pl.when(pl.col("drivingDirection") == 1).then(-1.0).otherwise(1.0)
+    meta = meta.select("recording_index", "id", "recording_id", "class", "drivingDirection",
+                       "frameRate")
+    tracks = raw.join(meta, left_on=["rec", "id"], right_on=["recording_index", "id"], how="left",
+                      maintain_order="left")
+    return tracks.select(
+        recording_id=pl.col("recording_id"),
+        vehicle_id=pl.col("id"),
+        frame=pl.col("frame"),
+        t=(pl.col("frame") - 1) / pl.col("frameRate"),
+        x=sign * (pl.col("x") + pl.col("width") / 2),
+        y=sign * (pl.col("y") + pl.col("height") / 2),
+        v=sign * pl.col("xVelocity"),
+        a=sign * pl.col("xAcceleration"),
+        length=pl.col("width"),
+        width=pl.col("height"),
+        lane_id=pl.col("laneId"),
+        leader_id=pl.when(pl.col("precedingId") != 0).then(pl.col("precedingId")),
+        vehicle_class=pl.col("class").str.to_lowercase(),
+        src_dhw=pl.col("dhw"), src_thw=pl.col("thw"), src_ttc=pl.col("ttc"),
+        direction=pl.col("drivingDirection"),
+    )
+
+
+def read_tracks(path: str | Path, recordings: list[str] | None = None) -> pl.LazyFrame:
+    """TRACKS (plus src_dhw, src_thw, src_ttc and direction) of the chosen recordings (None: all).
+
+    recording_id is the file prefix ("01"); t = (frame - 1) / frameRate [s]. The CSVs are parsed
+    once, here, with explicit dtypes (only the used columns), and checked in one aggregate pass:
+    missing companion files, missing or misspelt columns, wrong dtypes, empty values, NaN/inf,
+    duplicate (id, frame), frames going backwards, ids without meta. Each raises a typed
+    InputError naming the file, column and line. The returned LazyFrame plans the conversion
+    over that validated in-memory table, so nothing is parsed twice."""
+    recs = select_recordings(path, recordings)
+    files = [recording_files(path, rec)["tracks"] for rec in recs]
+    index = pl.DataFrame({"recording_id": recs, "recording_index": range(len(recs))},
+                         schema={"recording_id": pl.String, "recording_index": pl.Int32})
+    meta = read_meta(path, recs).join(index, on="recording_id")
+    raw = _load_raw(path, recs)
+    _check_tracks(raw, meta, files)
+    columns = {**TRACKS, "src_dhw": pl.Float64, "src_thw": pl.Float64, "src_ttc": pl.Float64,
+               "direction": pl.Int32}
+    return _to_tracks(raw.lazy(), meta.lazy()).cast(columns)  # type: ignore[arg-type]

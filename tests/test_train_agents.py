@@ -1,0 +1,145 @@
+"""Agent training end to end on hand-made traces: a seeded short training learns (violations to zero,
+return up), resume is exact (in process and after killing the CLI), and inference writes its tables."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import polars as pl
+import pytest
+import torch
+from agent_data import HeadwaySeeker, following
+
+from aa_viz.agents.checkpoint import load_state
+from aa_viz.agents.train import train_agent
+from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
+from aa_viz.evaluate_agents import evaluate_agents
+from aa_viz.models.regressor import FEATURES, Regressor
+from aa_viz.runs import Run
+from aa_viz.traces import batch_traces
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_SAC = SACConfig(random_episodes=10, buffer_size=20_000, lambda_lr=0.2)
+TINY_ENV = EnvConfig(limit_start_episode=10, limit_ramp_episodes=20)
+
+
+def test_short_training_removes_violations_and_raises_the_return(tmp_path):
+    # Humans start 1.15 s behind leaders slower than them: holding speed falls below omega = 1 s
+    # (on the validation traces within the episode); the stand-in regressor asks for 1.5 s.
+    train = batch_traces(following(n_traces=4, steps=40, headway0=1.15, lead_speed=19.0))
+    val = batch_traces(following(n_traces=2, steps=40, headway0=1.15, lead_speed=18.5, seed=1))
+    sac = SACConfig(actor_hidden=(32, 64, 32), critic_hidden=(32, 32), update_every=1, random_episodes=10,
+                    buffer_size=20_000, lambda_lr=0.2)
+    metrics = train_agent(
+        train, val, HeadwaySeeker(), tmp_path, sac, TINY_ENV,
+        AgentTrainingConfig(episodes=80, n_envs=8, eval_every=10, checkpoint_every=1000), progress=False,
+    )
+    evals = metrics.filter(pl.col("kind") == "eval")
+    assert evals["violation_rate"][0] > 0.0
+    assert evals["violation_rate"][-1] == 0.0
+    assert evals["return"][-1] > evals["return"][0] + 10.0
+    assert (tmp_path / "best.json").is_file() and (tmp_path / "training_metrics.parquet").is_file()
+
+
+def test_resume_in_process_is_exact(tmp_path):
+    batch = batch_traces(following(n_traces=4, steps=25))
+    cfg = AgentTrainingConfig(episodes=24, n_envs=4, eval_every=8, checkpoint_every=8)
+    sac = SACConfig(actor_hidden=(16, 32, 16), critic_hidden=(16, 16), random_episodes=4, batch_size=32)
+    args = (batch.select([0, 1, 2]), batch.select([3]), HeadwaySeeker())
+    whole = train_agent(*args, tmp_path / "whole", sac, TINY_ENV, cfg, progress=False)
+    train_agent(*args, tmp_path / "split", sac, TINY_ENV, AgentTrainingConfig(**{**cfg.__dict__, "episodes": 12}),
+                progress=False)
+    resumed = train_agent(*args, tmp_path / "split", sac, TINY_ENV, cfg, resume=True, progress=False)
+    trained = pl.col("kind") == "train"
+    assert resumed.filter(trained).equals(whole.filter(trained))
+    assert_same_agent(tmp_path / "whole" / "checkpoint", tmp_path / "split" / "checkpoint")
+
+
+def assert_same_agent(a: Path, b: Path) -> None:
+    sa, sb = load_state(a), load_state(b)
+    for part in ("actor", "critics", "targets"):
+        for name, value in sa["agent"][part].items():
+            assert torch.equal(value, sb["agent"][part][name]), f"{part}.{name}"
+    assert torch.equal(sa["agent"]["lagrange"]["logit"], sb["agent"]["lagrange"]["logit"])
+    assert sa["loop"] == sb["loop"]
+
+
+# --- the CLI on a tiny run ---------------------------------------------------------------------
+def tiny_run(path: Path) -> Run:
+    """following (9 traces), splits 5/2/2, every trace labelled normal, and an untrained regressor."""
+    run = Run.create(path)
+    table = following(n_traces=9, steps=60)  # 60, 55, ..., 20 samples
+    run.write_table("following", table)
+    ids = sorted(table["trace_id"].unique().to_list())
+    run.write_table("splits", pl.DataFrame({"trace_id": ids, "split": ["train"] * 5 + ["val"] * 2 + ["test"] * 2}))
+    run.write_table("trace_styles", pl.DataFrame({
+        "trace_id": ids, "n_steps": list(range(60, 15, -5)), "share_aggressive": [0.1] * 9, "share_normal": [0.8] * 9,
+        "share_conservative": [0.1] * 9, "label": ["normal"] * 9,
+    }))
+    torch.manual_seed(0)
+    model = Regressor(RegressorConfig(hidden=(8,), dropout=(0.0,)), torch.zeros(len(FEATURES)), torch.ones(len(FEATURES)))
+    model.save(run.subdir("models") / "dnn_normal.safetensors")
+    return run
+
+
+CLI_OPTIONS = ["--style", "normal", "--ego-drl-styles", "", "--episodes", "36", "--checkpoint-every", "12",
+               "--eval-every", "12", "--n-envs", "4", "--random-episodes", "6", "--limit-start-episode", "6",
+               "--actor-hidden", "16,32,16", "--critic-hidden", "16,16", "--batch-size", "32", "--quiet"]
+
+
+def cli(run: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "aa_viz.cli", "train-agents", str(run), *CLI_OPTIONS, *extra]
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """A tiny run trained once uninterrupted through the CLI."""
+    run = tiny_run(tmp_path_factory.mktemp("whole"))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(cli(run.path), cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return run
+
+
+def test_killed_cli_resumes_to_the_uninterrupted_result(trained_run, tmp_path):
+    run = tiny_run(tmp_path / "killed")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    checkpoint = run.path / "agents" / "normal" / "cdrl" / "checkpoint.json"
+    proc = subprocess.Popen(cli(run.path), cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    while not checkpoint.is_file() and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert load_state(checkpoint.with_suffix(""))["loop"]["episodes"] < 36, "killed too late to test resume"
+    done = subprocess.run(cli(run.path, "--resume"), cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert_same_agent(trained_run.path / "agents/normal/cdrl/checkpoint", checkpoint.with_suffix(""))
+    whole = pl.read_parquet(trained_run.path / "training_metrics.parquet")
+    assert pl.read_parquet(run.path / "training_metrics.parquet").equals(whole)
+    assert set(whole["controller"]) == {"cdrl"} and set(whole["style"]) == {"normal"}
+
+
+def test_evaluate_agents_writes_eval_and_rollout_rows(trained_run):
+    table = evaluate_agents(trained_run)
+    assert table.height == 2 and set(table["controller"]) == {"cdrl"}  # one row per test trace
+    assert table["trace_id"].to_list() == ["toy:7", "toy:8"] and table["n_steps"].to_list() == [25, 20]
+    assert ((table["violation_share"] >= 0) & (table["violation_share"] <= 1)).all()
+    assert table["min_headway"].is_finite().all() and (table["rmse_to_regressor"] >= 0).all()
+    rollouts = trained_run.read("rollouts")
+    assert rollouts.height == 45 and rollouts["lagrange"].is_not_null().all()
+    evaluate_agents(trained_run)  # again: replaces, does not duplicate
+    assert trained_run.read("rollouts").height == 45
+    assert trained_run.read("eval_agents").equals(table)
+
+
+def test_unknown_ego_drl_style_is_one_line_error(tmp_path):
+    run = tiny_run(tmp_path / "bad")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, "-m", "aa_viz.cli", "train-agents", str(run.path), "--ego-drl-styles",
+                           "reckless"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "reckless" in done.stderr and "Traceback" not in done.stderr
