@@ -48,11 +48,14 @@ def drive(
     v = batch["ego_v"][:, 0].expand(shape).clone()
     prev = batch["ego_a"][:, 0].expand(shape).clone()
     out: dict[str, list[torch.Tensor]] = {name: [] for name in TRACKED}
-    leader = leader_features(batch, slice(None))
+    # step-major copies, so each step reads contiguous rows: the leader's features and the position
+    # its rear bumper would have for an ego at x = 0 (gap = that - ego_x)
+    leader = {name: values.T.contiguous() for name, values in leader_features(batch, slice(None)).items()}
+    rear = physics.gap(batch["lead_x"], 0.0, batch["lead_length"], batch["ego_length"]).T.contiguous()
     for k in range(batch.steps):
-        g = physics.gap(batch["lead_x"][:, k], x, batch["lead_length"][:, k], batch["ego_length"][:, k])
+        g = rear[k] - x
         hw = physics.headway(g, v)
-        lead = {name: values[:, k] for name, values in leader.items()}
+        lead = {name: values[k] for name, values in leader.items()}
         state = {
             "ego_v": v, "gap": g, "rel_v": lead["lead_v"] - v, "headway": hw.clamp(max=env.headway_cap),
             "prev_action": prev, **lead,

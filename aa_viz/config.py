@@ -152,7 +152,7 @@ class CalibrationConfig:
     """[rows] random subset on which the global stage runs; the polish then uses all rows. Our choice."""
     search_traces: int = 48
     """[traces] random subset of training traces for the closed-loop objective. Our choice."""
-    polish_iterations: int = 300
+    polish_iterations: int = 100
     """bounded Nelder-Mead iterations of the polish on all rows (0: none). Our choice."""
     seed: int = 0
 

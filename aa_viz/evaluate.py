@@ -7,6 +7,7 @@ import numpy as np
 import polars as pl
 from tqdm import tqdm
 
+from aa_viz import paper
 from aa_viz.config import STYLES
 from aa_viz.errors import RunError
 from aa_viz.models.gipps import gipps_accel
@@ -26,16 +27,11 @@ from aa_viz.traces import TraceBatch
 
 ERROR_THRESHOLD = 0.21
 """[m/s^2] the paper's DNN error is below this for 80 % of the rows (Sec. IV-C)."""
-PAPER_TABLE_II = {
-    "dnn": {"aggressive": 0.1356, "normal": 0.1413, "conservative": 0.1415},
-    "idm": {"aggressive": 2.0357, "normal": 2.4309, "conservative": 4.3752},
-    "idm_mae": {"aggressive": 0.3936, "normal": 0.4584, "conservative": 0.6151},
-}
-"""MAE [m/s^2] of Table II of the paper, per model and style (no Gipps in the paper)."""
 PAPER_MAE = pl.DataFrame(
-    [(style, model, mae) for model, by_style in PAPER_TABLE_II.items() for style, mae in by_style.items()],
+    [(style, model, mae) for style, by_model in paper.MAE.items() for model, mae in by_model.items()],
     schema={"style": pl.String, "model": pl.String, "paper_mae": pl.Float64}, orient="row",
 )
+"""Table II of the paper (MAE [m/s^2] per style and model; no Gipps there), joined beside ours."""
 
 
 def open_loop_predictions(rows: pl.DataFrame, preds: StylePredictors) -> pl.DataFrame:

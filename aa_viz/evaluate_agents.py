@@ -8,6 +8,7 @@ import polars as pl
 import torch
 from torch import nn
 
+from aa_viz import paper
 from aa_viz.agents.checkpoint import load_state
 from aa_viz.agents.sac import SACLagrangian
 from aa_viz.agents.style_data import load_regressor, style_batches
@@ -19,9 +20,6 @@ from aa_viz.rewards import cost
 from aa_viz.rollout import simulate
 from aa_viz.runs import Run
 from aa_viz.traces import TraceBatch
-
-PAPER_RMSE = {"aggressive": 0.282, "normal": 0.043, "conservative": 0.013}
-"""[m/s^2] RMSE between C-DRL and regressor accelerations on test traces (paper Sec. IV-D)."""
 
 EVAL_AGENTS_COLUMNS = {
     "controller": pl.String, "style": pl.String, "trace_id": pl.String, "n_steps": pl.Int64,
@@ -136,4 +134,4 @@ def summary(table: pl.DataFrame) -> pl.DataFrame:
         pl.col("min_headway").min(),
         pl.col("rms_jerk").mean(),
         pl.col("spacing_rmse").mean(),
-    ).with_columns(paper_rmse=pl.col("style").replace_strict(PAPER_RMSE, default=None)).sort("controller", "style")
+    ).with_columns(paper_rmse=pl.col("style").replace_strict(paper.AGENT_RMSE, default=None)).sort("controller", "style")

@@ -16,6 +16,7 @@ import polars as pl
 from aa_viz import styles
 from aa_viz.config import STYLES
 from aa_viz.errors import RunError
+from aa_viz.ingest import ingest
 from aa_viz.runs import Run
 
 # Columns of `tags` the Styles page needs in memory (the rest is scanned per trace).
@@ -27,8 +28,8 @@ TAG_FLAGS = {style: f"is_{style}" for style in STYLES}
 
 # The Traces page's panels: (panel title, series name, column of `tags`).
 TRACE_PANELS = (
-    ("headway [s]", "headway", "headway"),
-    ("gap [m]", "gap", "gap"),
+    ("headway [s]", "ego", "headway"),
+    ("gap [m]", "ego", "gap"),
     ("speed [m/s]", "ego", "ego_v"),
     ("speed [m/s]", "lead", "lead_v"),
     ("acceleration [m/s²]", "ego", "ego_a"),
@@ -116,8 +117,6 @@ def sample_run(folder: str | Path | None = None) -> Run:
     target = Path(folder) if folder is not None else cache_home() / "sample-run"
     if (target / "tags.parquet").is_file() and (target / "trace_styles.parquet").is_file():
         return Run.open(target)
-    from aa_viz.ingest import ingest
-
     target.parent.mkdir(parents=True, exist_ok=True)
     building = Path(tempfile.mkdtemp(prefix=".sample-run.", dir=target.parent))
     try:
@@ -253,12 +252,6 @@ def tag_bands(rows: pl.DataFrame) -> pl.DataFrame:
         .sort("style", "t_start")
         .select("style", "t_start", "t_end")
     )
-
-
-def trace_summary(path: str | Path, trace_id: str) -> dict[str, Any]:
-    """The trace's row of trace_styles as a dict (label, n_steps, shares)."""
-    row = find_traces(path).filter(pl.col("trace_id") == trace_id)
-    return row.row(0, named=True) if row.height else {"trace_id": trace_id}
 
 
 # --- the Data page ----------------------------------------------------------------------------

@@ -54,6 +54,9 @@ def _pdf_panel(ax, pdf: pl.DataFrame, xlabel: str, modes: dict[str, float] | Non
         ax.plot(part["bin_center"].to_numpy(), part["density"].to_numpy(), color=STYLE_COLORS[s], label=s)
         if modes and modes.get(s) is not None:
             ax.axvline(modes[s], color=STYLE_COLORS[s], ls=":", lw=1)
+    support = pdf.filter(pl.col("density") > 1e-3 * pdf["density"].max())
+    if support.height:
+        ax.set_xlim(support["bin_left"].min(), support["bin_right"].max())
     ax.set_xlabel(xlabel)
     ax.set_ylabel("probability density")
     ax.legend()
@@ -140,7 +143,7 @@ def reward_components(cfg: RewardConfig = RewardConfig()) -> Figure:
 def training_curves(evals: pl.DataFrame) -> Figure:
     """Fig. learning: evaluation return (top) and lambda / 1 - lambda (bottom) per style over episodes.
 
-    `evals`: one row per evaluation with style, episode, eval_return, lagrange."""
+    `evals`: one row per evaluation of a C-DRL agent, columns style, episode, return, lambda."""
     styles = [s for s in STYLES if s in set(evals["style"].to_list())]
     with style():
         fig, axes = plt.subplots(2, max(len(styles), 1), figsize=(3.0 * max(len(styles), 1), 4.4),
@@ -148,9 +151,9 @@ def training_curves(evals: pl.DataFrame) -> Figure:
         for j, s in enumerate(styles):
             part = evals.filter(pl.col("style") == s).sort("episode")
             ep = part["episode"].to_numpy()
-            axes[0][j].plot(ep, part["eval_return"].to_numpy(), color=STYLE_COLORS[s])
+            axes[0][j].plot(ep, part["return"].to_numpy(), color=STYLE_COLORS[s], marker=".")
             axes[0][j].set_title(s)
-            lam = part["lagrange"].to_numpy()
+            lam = part["lambda"].to_numpy()
             axes[1][j].plot(ep, lam, color="black", label="λ (cost weight)")
             axes[1][j].plot(ep, 1.0 - lam, color=STYLE_COLORS[s], label="1 − λ (reward weight)")
             axes[1][j].set_ylim(-0.05, 1.05)

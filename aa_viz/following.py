@@ -3,7 +3,6 @@ filters, resampling to the analysis step dt, lagged lead features, and what each
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import polars as pl
@@ -107,10 +106,18 @@ def _load(data: PairData) -> pl.DataFrame:
     require_columns(data.pairs.collect_schema(), PAIRS, where, check_dtypes=False)
     key = ["recording_id", "follower_id"]
     new_vehicle = pl.any_horizontal(pl.col(c).ne_missing(pl.col(c).shift(1)) for c in key)
-    df = conform(data.pairs, PAIRS).collect()
-    if not _grouped(df, new_vehicle):  # track sources arrive grouped: no sort, no copy
-        df = df.sort([*key, "frame"])
-    df = df.with_columns(vid=new_vehicle.cum_sum().cast(pl.Int64)).with_columns(piece="vid")
+    df = conform(data.pairs, PAIRS).with_columns(new=new_vehicle).collect()
+    if not _grouped(df):  # track sources arrive grouped: no sort, no copy
+        df = df.sort([*key, "frame"]).with_columns(new=new_vehicle)
+    df = df.with_columns(vid=pl.col("new").cum_sum().cast(pl.Int64)).drop("new")
+    df = df.with_columns(piece="vid")
+    _check_pairs(df, where)
+    return df
+
+
+def _check_pairs(df: pl.DataFrame, where: str) -> None:
+    """InvalidValueError for NaN/inf (null lead columns mean no leader), DuplicateKeyError for a
+    follower's frame given twice; both name recording, follower and frame."""
     floats = [c for c, t in PAIRS.items() if t == pl.Float64]
     bad = df.select((~pl.col(c).is_finite()).sum() for c in floats).row(0, named=True)
     for name in (c for c in floats if bad[c]):
@@ -127,14 +134,14 @@ def _load(data: PairData) -> pl.DataFrame:
             f"{where}: recording {row['recording_id']}, follower {row['follower_id']}, "
             f"frame {row['frame']}", "appears twice", "keep one row per follower and frame",
         )
-    return df
 
 
-def _grouped(df: pl.DataFrame, new_vehicle: pl.Expr) -> bool:
+def _grouped(df: pl.DataFrame) -> bool:
     """True when each follower's rows are contiguous with frames increasing (a valid order for
-    extraction, e.g. highD's id-then-frame order), so sorting can be skipped."""
+    extraction, e.g. highD's id-then-frame order), so sorting can be skipped. `new` flags the
+    first row of each run of one follower."""
     runs = df.select(
-        runs=new_vehicle.sum(), back=(~new_vehicle & (pl.col("frame").diff() <= 0)).any(),
+        runs=pl.col("new").sum(), back=(~pl.col("new") & (pl.col("frame").diff() <= 0)).any(),
         vehicles=pl.struct("recording_id", "follower_id").n_unique(),
     ).row(0, named=True)
     return not runs["back"] and runs["runs"] == runs["vehicles"]
@@ -150,21 +157,26 @@ def _changed(col: str) -> pl.Expr:
     return pl.col(col) != pl.col(col).shift(1)
 
 
-# --- filters (each: frame sorted by vid, frame -> frame) ---------------------------------
-def _vehicle_class(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+# --- filters ----------------------------------------------------------------------------
+# Row masks (vehicle_class, lane_change, no_leader) return (frame, rows to keep): they are
+# counted under the mask and applied together, in one copy. The other filters take the frame
+# (sorted by vehicle, then frame) and return the filtered or transformed frame.
+def _vehicle_class(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame, pl.Expr]:
     classes = [c.lower() for c in cfg.vehicle_classes]
-    return df.filter(pl.col("vehicle_class").str.to_lowercase().is_in(classes))
+    return df, pl.col("vehicle_class").str.to_lowercase().is_in(classes)
 
 
-def _lane_change(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+def _lane_change(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame, pl.Expr]:
+    """drop_vehicle: mask every row of a vehicle that changes lane; split: new trace there
+    (on the unmasked rows, which is the same since the class mask takes whole vehicles)."""
     changed = (_changed("lane_id") & ~_changed("vid")).fill_null(False)
     if cfg.lane_change == "split":
-        return _split(df, changed)
-    return df.filter(~changed.any().over("vid"))
+        return _split(df, changed), pl.lit(True)
+    return df, ~changed.any().over("vid")
 
 
-def _no_leader(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
-    return df.filter(pl.col("leader_id").is_not_null() & pl.col("lead_x").is_not_null())
+def _no_leader(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame, pl.Expr]:
+    return df, pl.col("leader_id").is_not_null() & pl.col("lead_x").is_not_null()
 
 
 def _leader_change(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
@@ -226,31 +238,36 @@ def _min_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataF
     return df.filter(span >= cfg.min_duration_s - 1e-9)
 
 
-FILTERS: tuple[tuple[str, Callable[[pl.DataFrame, FollowingConfig, float], pl.DataFrame]], ...] = (
-    ("vehicle_class", _vehicle_class), ("lane_change", _lane_change), ("no_leader", _no_leader),
-    ("leader_change", _leader_change), ("data_gap", _data_gap), ("min_speed", _min_speed),
-    ("resample", _resample), ("lag_warmup", _lag_warmup), ("min_duration", _min_duration),
-)
+MASKS = (("vehicle_class", _vehicle_class), ("lane_change", _lane_change),
+         ("no_leader", _no_leader))
+FILTERS = (("leader_change", _leader_change), ("data_gap", _data_gap), ("min_speed", _min_speed),
+           ("resample", _resample), ("lag_warmup", _lag_warmup),
+           ("min_duration", _min_duration))
 
 
 # --- driver ------------------------------------------------------------------------------
 def _check(cfg: FollowingConfig, hz: float) -> None:
     """OptionError for a step, rate or threshold that cannot work."""
-    for name, value, low in (("dt", cfg.dt, 0.0), ("min-duration-s", cfg.min_duration_s, None),
-                             ("max-gap-s", cfg.max_gap_s, None)):
-        if not (value > 0 if low is not None else value >= 0):
-            raise OptionError(f"option --{name}", f"is {value}, must be "
-                              f"{'> 0' if low is not None else '>= 0'}", "give a valid value")
-    if not hz > 0:
-        raise OptionError("source rate", f"is {hz} Hz, must be > 0", "fix the source's frame rate")
+    for option, value, ok, rule in (
+        ("--dt", cfg.dt, cfg.dt > 0, "> 0"),
+        ("--min-duration-s", cfg.min_duration_s, cfg.min_duration_s >= 0, ">= 0"),
+        ("--max-gap-s", cfg.max_gap_s, cfg.max_gap_s >= 0, ">= 0"),
+        ("source rate [Hz]", hz, hz > 0, "> 0"),
+    ):
+        if not ok:
+            raise OptionError(f"option {option}", f"is {value}, must be {rule}", "give a valid value")
 
 
-def _tally(name: str, df: pl.DataFrame, before: tuple[int, int, int] | None) -> dict:
-    left = (df["vid"].n_unique(), df["piece"].n_unique(), df.height)
+def _tally(name: str, df: pl.DataFrame, before: dict | None) -> dict:
+    """Vehicles, traces and rows left (under the `keep` mask if set) and removed since `before`."""
+    kept = (lambda e: e.filter(pl.col("keep"))) if "keep" in df.columns else (lambda e: e)
+    left = df.select(vehicles_left=kept(pl.col("vid")).n_unique(),
+                     traces_left=kept(pl.col("piece")).n_unique(),
+                     rows_left=kept(pl.col("vid")).len()).row(0, named=True)
     before = before or left
-    return {"filter": name, **{f"{k}_removed": b - a for k, b, a in
-                               zip(("vehicles", "traces", "rows"), before, left, strict=True)},
-            "vehicles_left": left[0], "traces_left": left[1], "rows_left": left[2]}
+    removed = {f"{k}_removed": before[f"{k}_left"] - left[f"{k}_left"]
+               for k in ("vehicles", "traces", "rows")}
+    return {"filter": name, **removed, **left}
 
 
 def _finish(df: pl.DataFrame, source: str) -> pl.DataFrame:
@@ -272,22 +289,63 @@ def extract_following(data: PairData, cfg: FollowingConfig | None = None) -> Fol
     bridged by interpolation); ego speed below cfg.min_speed (rows dropped, trace split);
     resampling onto the dt grid aligned to each trace's start; the first two steps of every
     trace (their lags t - dt, t - 2 dt are undefined) are dropped; traces shorter than
-    cfg.min_duration_s (last t - first t of what is kept) are dropped. Raises
+    cfg.min_duration_s (last t - first t of what is kept) are dropped. The work runs on
+    slices of about CHUNK_ROWS rows (whole vehicles each) to bound memory. Raises
     EmptySelectionError naming the filter that removed the last rows."""
     cfg = cfg or FollowingConfig()
     _check(cfg, data.hz)
     df = _load(data)
+    parts, tallies = [], []
+    for start, stop in _chunks(df):
+        part, rows = _extract(df.slice(start, stop - start), cfg, data.hz)
+        tallies.append(pl.DataFrame(rows, schema=COUNT_SCHEMA))
+        if part is not None:
+            parts.append(_finish(part, data.source))
+    counts = _add(tallies) if tallies else pl.DataFrame([_tally("input", df, None)], schema=COUNT_SCHEMA)
+    empty = counts.filter(pl.col("rows_left") == 0)
+    if empty.height:
+        raise _empty(empty["filter"][0], counts.head(empty.with_row_index()["index"][0] + 1))
+    return FollowingResult(pl.concat(parts), counts)
+
+
+CHUNK_ROWS = 2_000_000
+"""source rows per slice of the extraction (whole vehicles each): bounds its memory. Our choice."""
+
+
+def _chunks(df: pl.DataFrame) -> list[tuple[int, int]]:
+    """(start, stop) row ranges of about CHUNK_ROWS rows that cut only between vehicles."""
+    starts = df.with_row_index("row").filter(pl.col("vid").ne_missing(pl.col("vid").shift(1)))
+    cuts = starts.filter((pl.col("row") // CHUNK_ROWS).ne_missing(
+        (pl.col("row") // CHUNK_ROWS).shift(1)))["row"].to_list()
+    if not cuts:
+        return []
+    return list(zip(cuts, [*cuts[1:], df.height], strict=True))
+
+
+def _extract(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame | None, list[dict]]:
+    """The filter chain on whole vehicles; None once nothing is left (later filters count 0)."""
     rows = [_tally("input", df, None)]
-    for name, step in (("input", None), *FILTERS):
-        if step is not None:
-            df = step(df, cfg, data.hz)
-            rows.append(_tally(name, df, tuple(rows[-1][k] for k in
-                                               ("vehicles_left", "traces_left", "rows_left"))))
-        if df.height == 0:
-            counts = pl.DataFrame(rows, schema=COUNT_SCHEMA)
-            raise EmptySelectionError(
-                f"filter {name!r}", f"removed the last rows ({_summary(counts)})", FIXES[name])
-    return FollowingResult(_finish(df, data.source), pl.DataFrame(rows, schema=COUNT_SCHEMA))
+    df = df.with_columns(keep=pl.lit(True))
+    for name, mask in MASKS:
+        df, keep = mask(df, cfg, hz)
+        df = df.with_columns(keep=pl.col("keep") & keep)
+        rows.append(_tally(name, df, rows[-1]))
+    df = df.filter("keep").drop("keep")
+    for name, step in FILTERS:
+        if df.height:
+            df = step(df, cfg, hz)
+        rows.append(_tally(name, df, rows[-1]))
+    return (df if df.height else None), rows
+
+
+def _add(tallies: list[pl.DataFrame]) -> pl.DataFrame:
+    """Counts of the slices summed per filter (vehicles never span slices)."""
+    return pl.concat(tallies).group_by("filter", maintain_order=True).sum()
+
+
+def _empty(name: str, counts: pl.DataFrame) -> EmptySelectionError:
+    return EmptySelectionError(f"filter {name!r}", f"removed the last rows ({_summary(counts)})",
+                               FIXES[name])
 
 
 def _summary(counts: pl.DataFrame) -> str:

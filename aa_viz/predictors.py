@@ -22,7 +22,7 @@ from aa_viz.models.gipps import GippsParams
 from aa_viz.models.idm import IDM_PRESETS, IDMParams
 from aa_viz.models.regressor import Regressor, train_regressor
 from aa_viz.runs import Run
-from aa_viz.splits import ensure_splits, with_split
+from aa_viz.splits import ensure_splits, style_trace_ids, with_split
 from aa_viz.traces import TraceBatch, batch_traces
 
 DEFAULT_CALIBRATION = CalibrationConfig()
@@ -31,6 +31,7 @@ FIT_FILES = {"idm": "idm_mae", "gipps": "gipps"}
 
 
 def check_styles(styles) -> tuple[str, ...]:
+    """`styles` as a tuple, or OptionError naming the first that is not one of STYLES."""
     bad = [s for s in styles if s not in STYLES]
     if bad:
         raise OptionError(f"style {bad[0]!r}", "is not a driving style", f"use any of: {', '.join(STYLES)}")
@@ -43,11 +44,8 @@ def style_rows(tags: pl.DataFrame, style: str) -> pl.DataFrame:
 
 
 def style_traces(trace_styles: pl.DataFrame, splits: pl.DataFrame, style: str, split: str) -> list[str]:
-    """Sorted ids of the traces labelled `style` in `split` (closed loop, RL agents)."""
-    return (
-        trace_styles.filter(pl.col("label") == style).join(splits, on="trace_id")
-        .filter(pl.col("split") == split)["trace_id"].sort().to_list()
-    )
+    """Ids of the `style` traces in `split` (closed loop, RL agents): aa_viz.splits.style_trace_ids."""
+    return style_trace_ids(splits, trace_styles, style)[split]
 
 
 def style_batch(
@@ -65,17 +63,18 @@ def fit_baselines(
     (closed loop) and save `models/<idm_mae|gipps>_<style>.json`."""
     tags = run.read("tags", "aa-viz fit")
     splits = ensure_splits(run)
+    closed = cfg.objective == "closed_loop"
+    trace_styles = run.read("trace_styles", "aa-viz fit") if closed else None
     out = {}
     for style in check_styles(styles):
-        train = with_split(style_rows(tags, style), splits).filter(pl.col("split") == "train")
+        if closed:
+            fit, data = fit_closed_loop, style_batch(tags, trace_styles, splits, style, "train")
+            if data is None:
+                raise RunError(str(run.path), f"has no training traces labelled {style!r}", "classify more data or drop the style")
+        else:
+            fit, data = fit_open_loop, with_split(style_rows(tags, style), splits).filter(pl.col("split") == "train")
         for kind in kinds:
-            if cfg.objective == "closed_loop":
-                batch = style_batch(tags, run.read("trace_styles", "aa-viz fit"), splits, style, "train")
-                if batch is None:
-                    raise RunError(f"{run.path}", f"has no training traces labelled {style!r}", "classify more data or drop the style")
-                cal = fit_closed_loop(kind, batch, cfg, progress)
-            else:
-                cal = fit_open_loop(kind, train, cfg, progress)
+            cal = fit(kind, data, cfg, progress)
             save_calibration(model_path(run, FIT_FILES[kind], style, ".json"), cal, style, config=dataclasses.asdict(cfg))
             out[(kind, style)] = cal
     return out
@@ -89,8 +88,9 @@ def train_regressors(
     tags = run.read("tags", "aa-viz train-regressors")
     splits = ensure_splits(run)
     out = {}
+    check_styles(configs)
     for style, cfg in configs.items():
-        rows = with_split(style_rows(tags, check_styles([style])[0]), splits, cfg.split_by, cfg.split, cfg.seed)
+        rows = with_split(style_rows(tags, style), splits, cfg.split_by, cfg.split, cfg.seed)
         model, history = train_regressor(rows, cfg, style=style, progress=progress)
         model.meta["profile"] = profile
         model.save(model_path(run, "dnn", style, ".json"))
@@ -100,6 +100,7 @@ def train_regressors(
 
 
 def model_path(run: Run, stem: str, style: str, suffix: str) -> Path:
+    """`RUN/models/<stem>_<style><suffix>` (the folder is created)."""
     return run.subdir("models") / f"{stem}_{style}{suffix}"
 
 

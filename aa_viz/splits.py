@@ -59,6 +59,26 @@ def with_split(
     raise OptionError(f"split_by {by!r}", "is not a split mode", "use 'trace' or 'row'")
 
 
+MIN_TRACES = {"train": 3, "val": 1, "test": 1}
+"""Fewest traces per split that a style's closed-loop evaluation and agents use. When fewer traces of a
+split carry the style's label, the split's traces with the largest share of that style's tags fill up to
+this number, so every style has traces to drive (our choice; the paper's highD has plenty of each)."""
+
+
+def style_trace_ids(splits: pl.DataFrame, trace_styles: pl.DataFrame, style: str) -> dict[str, list[str]]:
+    """Trace ids per split for `style`: its labelled traces (largest share first), topped up by the
+    traces with the largest share of the style where a split has fewer than MIN_TRACES."""
+    shares = trace_styles.select("trace_id", "label", pl.col(f"share_{style}").alias("share"))
+    table = splits.select("trace_id", "split").join(shares, on="trace_id", how="inner").with_columns(
+        mine=pl.col("label") == style)
+    ranked = table.sort(["split", "mine", "share", "trace_id"], descending=[False, True, True, False], nulls_last=True)
+    counts = ranked.group_by("split").agg(pl.col("mine").fill_null(False).sum().alias("n_mine"))
+    picked = ranked.join(counts, on="split").with_columns(rank=pl.int_range(pl.len()).over("split")).filter(
+        pl.col("rank") < pl.max_horizontal(pl.col("n_mine"), pl.col("split").replace_strict(MIN_TRACES, default=1))
+    )
+    return {split: picked.filter(pl.col("split") == split)["trace_id"].to_list() for split in SPLITS}
+
+
 def ensure_splits(run: Run, seed: int = 0, fractions: tuple[float, float, float] = DEFAULT_FRACTIONS) -> pl.DataFrame:
     """The run's `splits.parquet`; written from the traces of `following` when it does not exist yet."""
     if run.has("splits"):

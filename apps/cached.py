@@ -35,10 +35,6 @@ def _view(path: str, mtime_ns: int) -> pl.DataFrame:
     return explore.load_view(path)
 
 
-def view(path: str) -> pl.DataFrame:
-    return _view(path, stamp(path))
-
-
 @st.cache_data(max_entries=8)
 def choices(path: str, mtime_ns: int) -> FilterChoices:
     return explore.filter_choices(_view(path, mtime_ns))

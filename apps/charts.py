@@ -13,8 +13,8 @@ STYLE_SCALE = alt.Scale(domain=list(STYLES), range=[STYLE_COLORS[s] for s in STY
 # [s] the headway each style aims for: 1 s or below, about 1.5 s, 1.8 s and above (Sec. III-A,
 # after Kesting et al. 2008).
 TARGET_HEADWAYS = {"aggressive": 1.0, "normal": 1.5, "conservative": 1.8}
-SERIES = ("ego", "lead", "headway", "gap")
-SERIES_SCALE = alt.Scale(domain=list(SERIES), range=[SERIES_COLORS[0], SERIES_COLORS[1], "#000000", "#000000"])
+SERIES_SCALE = alt.Scale(domain=["ego", "lead"], range=[SERIES_COLORS[0], SERIES_COLORS[1]])
+TIME = alt.Scale(zero=False, nice=False)
 
 
 def pdf_chart(pdf: pl.DataFrame, x_title: str, height: int = 260) -> alt.Chart:
@@ -62,7 +62,7 @@ def trace_panel(series: pl.DataFrame, bands: pl.DataFrame, panel: str, height: i
         alt.Chart(series.filter(pl.col("panel") == panel))
         .mark_line(strokeWidth=1.8)
         .encode(
-            x=alt.X("t:Q", title="t [s]" if panel.startswith("acceleration") else None),
+            x=alt.X("t:Q", title="t [s]" if panel.startswith("acceleration") else None, scale=TIME),
             y=alt.Y("value:Q", title=panel, scale=alt.Scale(zero=False)),
             color=alt.Color("series:N", scale=SERIES_SCALE, title="vehicle",
                             legend=alt.Legend() if panel.startswith("speed") else None),
@@ -91,7 +91,7 @@ def tag_strip(bands: pl.DataFrame, height: int = 90) -> alt.Chart:
         alt.Chart(bands, height=height)
         .mark_rect()
         .encode(
-            x=alt.X("t_start:Q", title=None), x2="t_end:Q",
+            x=alt.X("t_start:Q", title=None, scale=TIME), x2="t_end:Q",
             y=alt.Y("style:N", scale=alt.Scale(domain=list(STYLES)), title="tags"),
             color=alt.Color("style:N", scale=STYLE_SCALE, legend=None),
             tooltip=["style", alt.Tooltip("t_start:Q", format=".2f"), alt.Tooltip("t_end:Q", format=".2f")],

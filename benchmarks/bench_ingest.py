@@ -155,7 +155,9 @@ def child(side: str, folder: Path) -> None:
         start = time.perf_counter()
         figures = {"ours": run_ours, "pandas": run_pandas, "ingest": run_ingest}[side](folder, Path(tmp))
         figures["seconds"] = time.perf_counter() - start
-    figures["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    figures["peak_rss_mb"] = usage.ru_maxrss / 1024
+    figures["cpu_seconds"] = usage.ru_utime + usage.ru_stime
     print(json.dumps(figures))
 
 
@@ -186,13 +188,17 @@ def main() -> None:
     print(f"synthetic highD: {args.recordings} recordings, {rows / 1e6:.2f} M track rows, {mb:.0f} MB CSV "
           f"({f'generated in {gen_s:.0f} s' if gen_s else 'cached'}; {folder})")
     sides = [s for s in ("ours", "pandas", "ingest") if not (s == "ingest" and args.no_ingest)]
-    results = {side: measure(side, folder) for side in sides}
-    print(f"{'side':60s} {'s':>8s} {'MB/s':>7s} {'peak RSS MB':>12s} {'rows':>10s} {'traces':>7s}")
-    for side, r in results.items():
-        print(f"{SIDES[side]:60s} {r['seconds']:8.1f} {mb / r['seconds']:7.1f} {r['peak_rss_mb']:12.0f} "
-              f"{r['rows']:10d} {r['traces']:7d}")
+    print(f"{'side':60s} {'wall s':>7s} {'CPU s':>7s} {'MB/s':>6s} {'peak RSS MB':>11s} "
+          f"{'rows':>9s} {'traces':>6s}")
+    results = {}
+    for side in sides:  # each line as soon as its side is done
+        r = results[side] = measure(side, folder)
+        print(f"{SIDES[side]:60s} {r['seconds']:7.1f} {r['cpu_seconds']:7.1f} {mb / r['seconds']:6.1f} "
+              f"{r['peak_rss_mb']:11.0f} {r['rows']:9d} {r['traces']:6d}", flush=True)
     ours, ref = results["ours"], results["pandas"]
     ratio = ref["seconds"] / ours["seconds"]
+    print(f"CPU-time ratio pandas / ours (less sensitive to a loaded machine): "
+          f"{ref['cpu_seconds'] / ours['cpu_seconds']:.1f}x")
     print(f"targets: >= 10x faster: {ratio >= 10}; peak RSS < 6 GB: {ours['peak_rss_mb'] < 6144}; "
           f"under 60 s: {ours['seconds'] < 60}")
     print(f"{ratio:.1f}x")

@@ -1,8 +1,10 @@
 """Predictor benchmarks on CPU: DNN regressor training samples/s and inference rows/s (Table I
 "normal" network), IDM-MAE calibration time on 1 M rows, and closed-loop rollout steps/s batched
-over all traces against a per-trace Python loop (same IDM, same Eq. 12; the ratio is printed last).
+over all test traces against a per-trace Python loop (same IDM, same Eq. 12; the ratio is printed
+last). Times are CPU seconds of this process (one thread), so other work on a shared machine does not
+count against it.
 
-Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_predictors.py [--rows 1000000] [--traces 400]"""
+Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_predictors.py [--rows 1000000]"""
 
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from aa_viz.models.calibrate import fit_open_loop
 from aa_viz.models.idm import IDM_PRESETS, IDMParams
 from aa_viz.models.regressor import Regressor, feature_matrix, train_regressor
 from aa_viz.rollout import idm_controller
+from aa_viz.splits import split_traces
 from aa_viz.synthetic_traces import idm_tags
 from aa_viz.traces import batch_traces
 
@@ -42,24 +45,23 @@ def python_loop_trace(lead_x, lead_v, ego_x, ego_v, length, p: IDMParams) -> lis
 def bench_regressor(tags: pl.DataFrame) -> None:
     cfg = replace(regressor_preset("normal"), max_epochs=1, max_train_rows=50_000, patience=1)
     rows = tags.drop_nulls().head(80_000).with_columns(split=pl.when(pl.int_range(pl.len()) % 8 == 0).then(pl.lit("val")).otherwise(pl.lit("train")))
-    start = time.perf_counter()
+    start = time.process_time()
     model, _ = train_regressor(rows, cfg, style="normal", progress=False)
-    seconds = time.perf_counter() - start
+    seconds = time.process_time() - start
     print(f"regressor training (256-256-128, batch 64): {model.meta['rows']['train'] / seconds:,.0f} samples/s")
     x = torch.from_numpy(feature_matrix(tags.drop_nulls().head(500_000)))
     model = Regressor(cfg, x.mean(0), x.std(0)).eval()
     with torch.no_grad():
         model(x[:1000])
-        start = time.perf_counter()
+        start = time.process_time()
         for chunk in x.split(65536):
             model(chunk)
-    print(f"regressor inference: {len(x) / (time.perf_counter() - start):,.0f} rows/s")
+    print(f"regressor inference: {len(x) / (time.process_time() - start):,.0f} rows/s")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", type=int, default=1_000_000)
-    parser.add_argument("--traces", type=int, default=400, help="traces of 500 steps for the rollout benchmark")
     args = parser.parse_args()
     print(f"torch threads: {torch.get_num_threads()}")
     steps = 500
@@ -68,27 +70,28 @@ def main() -> None:
     print(f"synthetic rows driven by the normal IDM preset, ego_a noise sd 0.1 m/s^2: {tags.height:,}")
     bench_regressor(tags)
 
-    start = time.perf_counter()
+    start = time.process_time()
     cal = fit_open_loop("idm", tags, CalibrationConfig(), progress=False)
-    print(f"IDM-MAE calibration on {cal.n:,} rows: {time.perf_counter() - start:.1f} s (MAE {cal.loss:.4f} m/s^2, noise floor 0.0798; {cal.params})")
+    print(f"IDM-MAE calibration on {cal.n:,} rows: {time.process_time() - start:.1f} s (MAE {cal.loss:.4f} m/s^2, noise floor 0.0798; {cal.params})")
 
-    ids = tags["trace_id"].unique().sort().head(args.traces).to_list()
+    splits = split_traces(tags["trace_id"].unique())
+    ids = splits.filter(pl.col("split") == "test")["trace_id"].to_list()
     batch = batch_traces(tags, ids)
     p = IDM_PRESETS["normal"]
-    start = time.perf_counter()
+    start = time.process_time()
     track = drive(batch, idm_controller(p), DT)
-    batched = batch.n * batch.steps / (time.perf_counter() - start)
+    batched = batch.n * batch.steps / (time.process_time() - start)
     n_loop = min(batch.n, 40)
     arrays = {k: batch[k].numpy() for k in ("lead_x", "lead_v", "ego_x", "ego_v", "lead_length", "ego_length")}
-    start = time.perf_counter()
+    start = time.process_time()
     loop_gaps = [
         python_loop_trace(arrays["lead_x"][i].tolist(), arrays["lead_v"][i].tolist(), float(arrays["ego_x"][i, 0]),
                           float(arrays["ego_v"][i, 0]), 0.5 * float(arrays["lead_length"][i, 0] + arrays["ego_length"][i, 0]), p)
         for i in range(n_loop)
     ]
-    looped = n_loop * batch.steps / (time.perf_counter() - start)
+    looped = n_loop * batch.steps / (time.process_time() - start)
     np.testing.assert_allclose(np.array(loop_gaps), track["gap"][:n_loop].numpy(), atol=1e-6)
-    print(f"closed-loop rollout, batched over {batch.n} traces: {batched:,.0f} steps/s")
+    print(f"closed-loop rollout, batched over all {batch.n} test traces: {batched:,.0f} steps/s")
     print(f"closed-loop rollout, per-trace Python loop ({n_loop} traces, same trajectories): {looped:,.0f} steps/s")
     print(f"{batched / looped:.1f}x")
 

@@ -240,10 +240,11 @@ def _load_raw(path: str | Path, recs: list[str]) -> pl.DataFrame:
              for i, f in enumerate(files)]
     try:
         return pl.concat(plans).collect()
-    except pl.exceptions.PolarsError:
+    except pl.exceptions.PolarsError as err:
         for file in files:  # error path only: find the file and line that failed
             _collect_file(file, TRACKS_CSV, USED)
-        raise
+        raise DtypeError(f"highD folder {str(path)!r}", f"could not be read ({str(err).splitlines()[0]})",
+                         "check that every XX_tracks.csv is a complete highD file") from err
 
 
 def _order_checks(raw: pl.DataFrame) -> tuple[pl.Expr, pl.Expr]:
@@ -255,7 +256,7 @@ def _order_checks(raw: pl.DataFrame) -> tuple[pl.Expr, pl.Expr]:
         same = (key == key.shift(1)).fill_null(False)
         return (same & (pl.col("frame") == pl.col("frame").shift(1)),
                 same & (pl.col("frame") < pl.col("frame").shift(1)))
-    return (pl.struct(key, "frame").is_duplicated(),
+    return (~pl.struct(key, "frame").is_first_distinct(),
             (pl.col("frame").diff().over(key) < 0).fill_null(False))
 
 
@@ -265,7 +266,8 @@ def _check_tracks(raw: pl.DataFrame, meta: pl.DataFrame, files: list[Path]) -> N
     _check_filled(raw, files, USED, FINITE)
     flags = raw.select(dup=dup.any(), back=back.any()).row(0)
     for flag, expr, cls, problem, fix in (
-        (flags[0], dup, DuplicateKeyError, "appears twice", "keep one row per (id, frame)"),
+        (flags[0], dup, DuplicateKeyError, "repeats an earlier row's (id, frame)",
+         "keep one row per (id, frame)"),
         (flags[1], back, TimeOrderError, "frame goes backwards",
          "sort the file by id, then frame (highD's own order)"),
     ):

@@ -75,7 +75,7 @@ class SyntheticConfig:
     """[m] image y of the outermost upper lane marking. Our choice (highD: about 8 to 14 m)."""
     median_m: float = 4.0
     """[m] image y distance between the upper and lower carriageways. Our choice."""
-    demand_veh_h_lane: float = 1000.0
+    demand_veh_h_lane: float = 1100.0
     """[veh/h/lane] mean arrival rate (Poisson) per lane; queued arrivals enter as platoons at their
     desired gap. Our choice (dense but uncongested, as highD mostly is)."""
     truck_share: float = 0.15

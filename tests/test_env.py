@@ -110,6 +110,7 @@ def test_gym_env_gives_the_batched_trajectories(traces):
         assert truncated and k + 1 == int(traces.lengths[i]) - 1
 
 
+@pytest.mark.filterwarnings("ignore:.*(infinity|symmetric and normalized).*")  # advice: physical units kept
 def test_gym_env_passes_the_gymnasium_checker(traces):
     from gymnasium.utils.env_checker import check_env
 

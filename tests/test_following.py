@@ -12,10 +12,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from aa_viz import following
 from aa_viz.config import FollowingConfig
+from aa_viz.errors import OptionError
 from aa_viz.following import extract_following, pairs_from_tracks
 from data_adapters import highd
-from data_adapters.errors import EmptySelectionError
+from data_adapters.errors import DuplicateKeyError, EmptySelectionError, InvalidValueError
 from data_adapters.schema import FOLLOWING, PAIRS, PairData, conform
 
 FIXTURE = Path(__file__).parent / "fixtures" / "highd"
@@ -196,3 +198,34 @@ def test_row_order_of_the_source_does_not_matter():
     shuffled = extract(pairs.collect().sample(fraction=1.0, shuffle=True, seed=1).lazy(), 25.0)
     assert shuffled.following.equals(ordered)
     assert ordered["trace_id"].unique().sort().to_list() == ["test:r:0001:0", "test:r:0007:0"]
+
+
+def test_slices_give_the_same_result_as_one_pass(fixture_result, monkeypatch):
+    monkeypatch.setattr(following, "CHUNK_ROWS", 7)  # every vehicle in a slice of its own
+    tracks = highd.read_tracks(FIXTURE)
+    sliced = extract_following(PairData(pairs=pairs_from_tracks(tracks), source="highd", hz=25.0),
+                               SHORT)
+    assert sliced.following.equals(fixture_result.following)
+    assert sliced.counts.equals(fixture_result.counts)
+
+
+def test_empty_source_names_input():
+    empty = make_pairs(np.arange(10) / 25, 25.0).head(0)
+    with pytest.raises(EmptySelectionError, match="'input'"):
+        extract(empty, 25.0)
+
+
+def test_bad_pairs_name_column_follower_and_frame():
+    t = np.arange(300) / 25
+    speed = np.full(300, 20.0)
+    speed[17] = np.nan
+    with pytest.raises(InvalidValueError, match=r"'ego_v' .*follower 1, frame 17"):
+        extract(make_pairs(t, 25.0, ego_v=speed), 25.0)
+    twice = pl.concat([make_pairs(t, 25.0), make_pairs(t[5:6], 25.0)])
+    with pytest.raises(DuplicateKeyError, match="frame 5"):
+        extract(twice, 25.0)
+
+
+def test_impossible_step_is_an_option_error():
+    with pytest.raises(OptionError, match="--dt"):
+        extract(make_pairs(np.arange(10) / 25, 25.0), 25.0, dt=0.0)

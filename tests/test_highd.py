@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from data_adapters import highd
-from data_adapters.errors import InputError, MissingFileError
+from data_adapters.errors import DuplicateKeyError, InputError, MissingFileError
 from data_adapters.schema import TRACKS
 
 FIXTURE = Path(__file__).parent / "fixtures" / "highd"
@@ -102,3 +102,17 @@ def test_mangled_files_raise_only_input_errors(edits, kind):
             highd.read_tracks(tmp).collect()
         except InputError as err:
             assert str(target.name) in str(err) or tmp in str(err)
+
+
+def test_rows_sorted_by_frame_read_the_same_and_duplicates_still_found(tmp_path):
+    for f in FIXTURE.glob("01_*.csv"):
+        shutil.copy(f, tmp_path)
+    file = tmp_path / "01_tracks.csv"
+    by_frame = pl.read_csv(file).sort("frame", "id")  # vehicles' rows interleaved
+    by_frame.write_csv(file)
+    key = ["vehicle_id", "frame"]
+    expected = highd.read_tracks(FIXTURE, ["01"]).collect().sort(key)
+    assert highd.read_tracks(tmp_path).collect().sort(key).equals(expected)
+    pl.concat([by_frame, by_frame.slice(3, 1)]).write_csv(file)
+    with pytest.raises(DuplicateKeyError, match="line 52"):
+        highd.read_tracks(tmp_path)

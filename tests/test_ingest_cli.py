@@ -107,7 +107,7 @@ BAD_INPUTS = {
     "empty value": (lambda d: edit_line(d / "01_tracks.csv", 4, "width", ""),
                     ["column 'width', line 4", "empty"]),
     "time backwards": (_backwards, ["01_tracks.csv", "line 5", "backwards"]),
-    "duplicate id frame": (_duplicate, ["01_tracks.csv", "line 6", "(id 1, frame 4)", "twice"]),
+    "duplicate id frame": (_duplicate, ["01_tracks.csv", "line 6", "(id 1, frame 4)", "repeats"]),
     "bad class meta": (lambda d: edit_line(d / "01_tracksMeta.csv", 2, "drivingDirection", "3"),
                        ["01_tracksMeta.csv", "'drivingDirection', line 2"]),
 }
@@ -149,3 +149,15 @@ def test_missing_path_and_unknown_run(tmp_path, capsys):
     assert "--path" in capsys.readouterr().err
     assert main(["info", str(tmp_path / "nowhere")]) == 2
     assert "nowhere" in capsys.readouterr().err
+
+
+def test_default_source_is_the_bundled_sample(tmp_path, capsys):
+    out = tmp_path / "sample"
+    assert main(["ingest", "--out", str(out), "--no-progress"]) == 0
+    following = pl.read_parquet(out / "following.parquet")
+    assert following["trace_id"].str.starts_with("sample:").all()
+    steps = following.group_by("trace_id").agg(dt=pl.col("t").diff().drop_nulls())
+    assert steps["dt"].explode().to_numpy() == pytest.approx(0.08)  # 10 Hz onto the 80 ms grid
+    step = json.loads((out / "manifest.json").read_text())["steps"][-1]
+    assert step["source"] == "sample" and step["attribution"]
+    assert not (out / "tracks.parquet").exists()

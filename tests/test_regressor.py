@@ -15,10 +15,10 @@ from aa_viz.errors import ModelFileError, OptionError
 from aa_viz.models.regressor import FEATURES, Regressor, train_regressor
 from aa_viz.splits import split_rows, split_traces, with_split
 
-TINY = RegressorConfig(hidden=(32, 32, 16), dropout=(0.0, 0.0, 0.0), lr=3e-3, batch_size=32, max_epochs=30, patience=5)
+TINY = RegressorConfig(hidden=(32, 32, 16), dropout=(0.0, 0.0, 0.0), lr=5e-3, batch_size=32, max_epochs=20, patience=5)
 
 
-def known_rows(n: int = 2400, seed: int = 0, noise: float = 0.05) -> pl.DataFrame:
+def known_rows(n: int = 1600, seed: int = 0, noise: float = 0.05) -> pl.DataFrame:
     """a = 0.5 (lead_v - ego_v) - 0.1 (headway - 1.5) + N(0, noise^2); the other inputs are distractors."""
     rng = np.random.default_rng(seed)
     cols = {f: rng.uniform(-1.0, 1.0, n) for f in FEATURES}

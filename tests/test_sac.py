@@ -51,7 +51,8 @@ def test_actor_actions_are_bounded_and_log_prob_matches_the_change_of_variables(
     expected = normal.log_prob(u) - torch.log(4.0 * (1 - torch.tanh(u) ** 2))
     inside = (action / 4.0).abs() < 0.99  # away from the saturation, where the 1e-6 guard matters
     torch.testing.assert_close(log_prob[inside], expected[inside], atol=2e-3, rtol=1e-3)
-    assert float(actor.greedy(obs).abs().max()) <= 4.0
+    with torch.no_grad():
+        assert float(actor.greedy(obs).abs().max()) <= 4.0
 
 
 def test_replay_buffer_wraps_and_keeps_reward_and_cost_apart():
@@ -72,11 +73,11 @@ def test_replay_buffer_wraps_and_keeps_reward_and_cost_apart():
 def test_update_moves_every_network_and_the_temperature():
     agent = SACLagrangian(SMALL)
     before = [p.clone() for p in (*agent.actor.parameters(), *agent.critics.parameters(), *agent.targets.parameters())]
-    alpha = float(agent.log_alpha)
+    alpha = float(agent.log_alpha.detach())
     out = agent.update(filled().sample(32))
     after = [*agent.actor.parameters(), *agent.critics.parameters(), *agent.targets.parameters()]
     assert all(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
-    assert float(agent.log_alpha) != alpha
+    assert float(agent.log_alpha.detach()) != alpha
     assert all(math.isfinite(float(v)) for v in out.values())
 
 

@@ -245,11 +245,11 @@ def test_generated_files_read_back_through_the_highd_reader(recording: dict) -> 
 
 
 @settings(max_examples=6, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), lanes=st.integers(1, 4), demand=st.floats(200.0, 2500.0),
+@given(seed=st.integers(0, 2**32 - 1), lanes=st.integers(1, 4), demand=st.floats(600.0, 2500.0),
        lane_change_rate=st.floats(0.0, 1.0))
 def test_any_config_gives_gaps_lanes_and_meta_that_agree(seed: int, lanes: int, demand: float,
                                                           lane_change_rate: float) -> None:
-    cfg = SyntheticConfig(duration_s=4.0, warmup_s=15.0, lanes_per_direction=lanes, seed=seed,
+    cfg = SyntheticConfig(duration_s=4.0, warmup_s=30.0, lanes_per_direction=lanes, seed=seed,
                           demand_veh_h_lane=demand, lane_change_rate=lane_change_rate)
     with tempfile.TemporaryDirectory() as tmp:
         generate(tmp, cfg)

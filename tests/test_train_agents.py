@@ -16,6 +16,7 @@ import torch
 from agent_data import HeadwaySeeker, following
 
 from aa_viz.agents.checkpoint import load_state
+from aa_viz.agents.style_data import style_trace_ids
 from aa_viz.agents.train import train_agent
 from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
 from aa_viz.evaluate_agents import evaluate_agents
@@ -143,3 +144,14 @@ def test_unknown_ego_drl_style_is_one_line_error(tmp_path):
     done = subprocess.run([sys.executable, "-m", "aa_viz.cli", "train-agents", str(run.path), "--ego-drl-styles",
                            "reckless"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "reckless" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_style_traces_fall_back_to_the_largest_shares(tmp_path):
+    run = tiny_run(tmp_path / "styles")
+    styles = run.read("trace_styles").with_columns(
+        share_aggressive=pl.Series([0.1, 0.4, 0.2, 0.3, 0.0, 0.2, 0.1, 0.05, 0.3]))
+    run.write_table("trace_styles", styles)
+    normal = style_trace_ids(run, "normal")
+    assert [len(normal[s]) for s in ("train", "val", "test")] == [5, 2, 2]
+    aggressive = style_trace_ids(run, "aggressive")  # no trace labelled aggressive
+    assert aggressive == {"train": ["toy:1", "toy:3", "toy:2"], "val": ["toy:5"], "test": ["toy:8"]}

@@ -12,6 +12,7 @@ from aa_viz.agents.lagrange import LagrangeMultiplier
 from aa_viz.agents.networks import Actor, CriticEnsemble
 from aa_viz.config import EnvConfig, SACConfig
 from aa_viz.env import OBS_NAMES, OBS_SCALE
+from aa_viz.errors import OptionError
 
 
 def adam(params, lr: float) -> torch.optim.Adam:
@@ -32,7 +33,10 @@ class SACLagrangian:
 
     def __init__(self, cfg: SACConfig = SACConfig(), env_cfg: EnvConfig = EnvConfig(), constrained: bool = True):
         self.cfg, self.env_cfg, self.constrained = cfg, env_cfg, constrained
-        self.a_bound = env_cfg.a_max  # the action range is symmetric, [-4, 4] m/s^2
+        if env_cfg.a_min != -env_cfg.a_max:
+            raise OptionError(f"--a-min {env_cfg.a_min} / --a-max {env_cfg.a_max}",
+                              "the agent's tanh-squashed actions need a symmetric range", "give a_min = -a_max")
+        self.a_bound = env_cfg.a_max  # [-4, 4] m/s^2 (Sec. III-C)
         self.obs_scale = torch.tensor(OBS_SCALE, dtype=torch.float32)
         self.actor = Actor(len(OBS_NAMES), cfg.actor_hidden, self.a_bound)
         self.critics = CriticEnsemble(len(OBS_NAMES) + 1, cfg.critic_hidden)

@@ -16,7 +16,7 @@ from aa_viz.agents.buffer import ReplayBuffer
 from aa_viz.agents.checkpoint import load_state, save_state
 from aa_viz.agents.sac import SACLagrangian
 from aa_viz.agents.style_data import load_regressor, style_batches
-from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
+from aa_viz.config import STYLES, AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.env import OBS_NAMES, BatchedCarFollowingEnv, delta_a_limit, run_episodes
 from aa_viz.runs import Run
 from aa_viz.traces import TraceBatch
@@ -240,3 +240,13 @@ def train_style(
         progress=progress, recorder=recorder, label=f"{controller} {style}",
     )
     return metrics.with_columns(style=pl.lit(style), controller=pl.lit(controller))
+
+
+def all_metrics(run: Run) -> pl.DataFrame:
+    """Every trained agent's training_metrics.parquet, with style and controller columns."""
+    frames = [
+        pl.read_parquet(path).with_columns(style=pl.lit(style), controller=pl.lit(controller))
+        for style in STYLES for controller in CONTROLLERS
+        if (path := agent_folder(run, style, controller) / METRICS).is_file()
+    ]
+    return pl.concat(frames) if frames else pl.DataFrame()

@@ -7,21 +7,11 @@ import argparse
 
 import polars as pl
 
-from aa_viz.agents.train import CONTROLLERS, METRICS, agent_folder, train_style
+from aa_viz.agents.train import all_metrics, train_style
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import AGENT_PROFILES, STYLES, AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.errors import OptionError
 from aa_viz.runs import Run
-
-
-def all_metrics(run: Run) -> pl.DataFrame:
-    """Every trained agent's training_metrics.parquet, with style and controller columns."""
-    frames = [
-        pl.read_parquet(path).with_columns(style=pl.lit(style), controller=pl.lit(controller))
-        for style in STYLES for controller in CONTROLLERS
-        if (path := agent_folder(run, style, controller) / METRICS).is_file()
-    ]
-    return pl.concat(frames) if frames else pl.DataFrame()
 
 
 def make_recorder(run: Run, args: argparse.Namespace, style: str, controller: str):

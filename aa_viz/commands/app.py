@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import subprocess
+import os
 import sys
 from pathlib import Path
 
@@ -42,8 +42,11 @@ def run_app(args: argparse.Namespace) -> int:
         raise OptionError(f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535")
     if args.run:
         explore.open_run(args.run)
-    print(f"aa-viz app: http://{args.host}:{args.port}  (Ctrl+C stops it)", file=sys.stderr)
-    return subprocess.call(streamlit_command(args.run, args.port, args.host))
+    print(f"aa-viz app: http://{args.host}:{args.port}  (Ctrl+C stops it)", file=sys.stderr, flush=True)
+    # Become the server (no child left behind when this process is stopped or killed).
+    command = streamlit_command(args.run, args.port, args.host)
+    os.execv(command[0], command)
+    return 0  # pragma: no cover (execv does not return)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

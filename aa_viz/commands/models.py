@@ -71,9 +71,13 @@ def run_evaluate(args: argparse.Namespace) -> int:
     tables = evaluate_predictors(run, _styles(args.styles), progress=not args.quiet)
     print(format_tables(tables))
     if (run.path / "agents").is_dir():  # the RL agents' evaluation, only when agents were trained
-        from aa_viz.evaluate_agents import evaluate_agents
+        from aa_viz.evaluate_agents import evaluate_agents, summary
 
-        evaluate_agents(run)
+        agents = evaluate_agents(run)
+        with pl.Config(tbl_rows=-1, tbl_cols=-1, tbl_width_chars=200, float_precision=4, tbl_hide_dataframe_shape=True):
+            print("Agents on test traces (paper_rmse = the paper's RMSE to the regressor), m/s^2:")
+            print(summary(agents))
+        tables["eval_agents"] = agents
     run.record_step("evaluate", {"styles": args.styles}, counts={k: v.height for k, v in tables.items()},
                     outputs=[f"{name}.parquet" for name in tables])
     return 0

@@ -66,13 +66,13 @@ def open_loop_loss(kind: str, rows: dict[str, torch.Tensor], chunk_cells: int = 
     """loss(pop [P, D] numpy) -> [P] MAE [m/s^2] of the model's acceleration vs rows["ego_a"]."""
 
     def loss(pop: np.ndarray) -> np.ndarray:
-        p = torch.as_tensor(np.atleast_2d(pop), dtype=torch.float64)
-        n = len(rows["ego_a"])
+        p = torch.as_tensor(np.atleast_2d(pop), dtype=rows["ego_a"].dtype)
+        n, chunk = len(rows["ego_a"]), max(1, chunk_cells // len(p))
         total = torch.zeros(len(p), dtype=torch.float64)
-        for start in range(0, n, max(1, chunk_cells // len(p))):
-            part = {k: v[start:start + max(1, chunk_cells // len(p))] for k, v in rows.items()}
+        for start in range(0, n, chunk):
+            part = {k: v[start:start + chunk] for k, v in rows.items()}
             pred = population_accel(kind, p, part["ego_v"], part["gap"], part["rel_v"])
-            total += (pred - part["ego_a"]).abs().sum(dim=1)
+            total += (pred - part["ego_a"]).abs().sum(dim=1, dtype=torch.float64)
         return (total / n).numpy()
 
     return loss
@@ -80,6 +80,7 @@ def open_loop_loss(kind: str, rows: dict[str, torch.Tensor], chunk_cells: int = 
 
 def closed_loop_loss(kind: str, batch: TraceBatch, dt: float = 0.08):
     """loss(pop [P, D]) -> [P] RMSE [m] of the simulated gap vs the recorded gap over all real steps."""
+
     def loss(pop: np.ndarray) -> np.ndarray:
         p = torch.as_tensor(np.atleast_2d(pop), dtype=torch.float64)
         track = drive(batch, lambda s: population_accel(kind, p, s["ego_v"], s["gap"], s["rel_v"]), dt,
@@ -104,12 +105,13 @@ def _search(kind: str, search_loss, polish_loss, cfg: CalibrationConfig, progres
         callback=tick,
     )
     bar.close()
-    best = found.x
+    best, best_loss = found.x, float(polish_loss(found.x[None])[0])
     if cfg.polish_iterations:
         polished = minimize(lambda x: float(polish_loss(x[None])[0]), best, method="Nelder-Mead",
-                            bounds=bounds, options={"maxiter": cfg.polish_iterations, "xatol": 1e-4, "fatol": 1e-7})
-        best = polished.x if polished.fun <= polish_loss(best[None])[0] else best
-    return best, float(polish_loss(best[None])[0])
+                            bounds=bounds, options={"maxiter": cfg.polish_iterations, "xatol": 1e-3, "fatol": 1e-6})
+        if polished.fun < best_loss:
+            best, best_loss = polished.x, float(polished.fun)
+    return best, best_loss
 
 
 def _params(kind: str, x: np.ndarray):
@@ -126,7 +128,8 @@ def fit_open_loop(kind: str, rows: pl.DataFrame, cfg: CalibrationConfig = DEFAUL
     if rows.height == 0:
         raise OptionError(f"rows for {kind}", "none left after dropping nulls", "tag data for this style first")
     subset = rows.sample(min(cfg.search_rows, rows.height), seed=cfg.seed)
-    as_tensors = lambda f: {c: torch.from_numpy(f[c].to_numpy().astype(np.float64)) for c in f.columns}  # noqa: E731
+    # float32 rows (sums in float64) halve the time of each evaluation on 1 M rows
+    as_tensors = lambda f: {c: torch.from_numpy(f[c].to_numpy().astype(np.float32)) for c in f.columns}  # noqa: E731
     x, loss = _search(kind, open_loop_loss(kind, as_tensors(subset)), open_loop_loss(kind, as_tensors(rows)), cfg, progress)
     return Calibration(kind, _params(kind, x), "open_loop", loss, rows.height, time.perf_counter() - start)
 

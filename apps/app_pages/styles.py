@@ -13,10 +13,10 @@ CFG = ExplorerConfig()
 SUMMARY_COLUMNS = {
     "n_tags": st.column_config.NumberColumn("actions", format="localized"),
     "share_of_rows": st.column_config.NumberColumn("of all", format="percent"),
-    "share_double_tagged": st.column_config.NumberColumn("double-tagged", format="percent"),
+    "share_double_tagged": st.column_config.NumberColumn("double", format="percent"),
     "share_braking": st.column_config.NumberColumn("braking", format="percent"),
-    "share_accelerating": st.column_config.NumberColumn("accelerating", format="percent"),
-    "accel_mode": st.column_config.NumberColumn("accel. mode [m/s²]", format="%.2f"),
+    "share_accelerating": st.column_config.NumberColumn("accel.", format="percent"),
+    "accel_mode": st.column_config.NumberColumn("a mode [m/s²]", format="%.2f"),
     "headway_mode": st.column_config.NumberColumn("headway mode [s]", format="%.2f"),
 }
 path = cached.current_run()
@@ -57,7 +57,7 @@ with right:
     st.subheader("Headway")
     st.altair_chart(charts.pdf_chart(shown.stats.headway_pdf, "headway [s]"), width="stretch")
 
-left, right = st.columns([1, 2])
+left, right = st.columns([2, 3])
 with left:
     st.subheader("Braking and accelerating")
     st.altair_chart(charts.shares_chart(summary), width="stretch")

@@ -1,0 +1,289 @@
+"""The whole pipeline in one call (`aa-viz demo`): ingest, classify, fit baselines, train regressors,
+train agents, evaluate, record and report into one run folder, each step timed and kept when done."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import polars as pl
+
+from aa_viz.agents.train import train_style
+from aa_viz.commands.agents import agents_to_train, all_metrics, make_recorder
+from aa_viz.commands.record import _attribution, _lengths
+from aa_viz.config import (
+    AGENT_PROFILES,
+    STYLES,
+    CalibrationConfig,
+    Profile,
+    StylesConfig,
+    TraceLabelConfig,
+    regressor_preset,
+)
+from aa_viz.errors import OptionError
+from aa_viz.evaluate import evaluate_predictors
+from aa_viz.evaluate_agents import evaluate_agents
+from aa_viz.ingest import SOURCES, ingest
+from aa_viz.predictors import FIT_FILES, fit_baselines, train_regressors
+from aa_viz.recording import RecordingConfig, choose_traces, record_rollouts
+from aa_viz.runs import Run
+from aa_viz.splits import ensure_splits
+from aa_viz.styles import classify_run
+
+DEMO = "demo"
+"""manifest command of the pipeline's own entries (its start, and its end with the step times)."""
+
+MIN_TRACES = 7
+"""fewest traces `max_traces` may keep: int(7 * 0.15) = 1 validation trace (splits.DEFAULT_FRACTIONS)."""
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """What `aa-viz demo` runs; the last five fields shrink it (0: the profile's value), for tests."""
+
+    source: str = "sample"
+    """dataset kind, one of aa_viz.ingest.SOURCES; the bundled OpenACC sample by default."""
+    path: str | None = None
+    """file or folder to read (highd: the data/ folder); none for the sample."""
+    profile: Profile = "quick"
+    """quick: regressors per QUICK_REGRESSOR and agents per AGENT_PROFILES["quick"] (minutes on the
+    sample); paper: Table I and Table III as they are."""
+    seed: int = 0
+    """seed of the trace split, the calibrations, the regressors and the agents."""
+    max_traces: int = 0
+    """[traces] keep only this many traces after ingest, evenly spread over the sorted trace ids
+    (0: all; else at least MIN_TRACES, so that the 15 % validation split holds a trace). Our choice,
+    for tests and trial runs on large data."""
+    regressor_epochs: int = 0
+    """[epochs] cap on each regressor's training epochs (0: the profile's max_epochs)."""
+    agent_episodes: int = 0
+    """[episodes] training episodes per agent (0: the profile's); exploration (half), evaluation (every
+    half), checkpoints, the action-limit curriculum and the parallel traces (a quarter) shrink to fit."""
+    calibration_generations: int = 0
+    """differential-evolution generations of each IDM-MAE / Gipps fit (0: CalibrationConfig's)."""
+    record_traces: int = 5
+    """[traces] traces in recordings/rollouts.rrd, taken from each style in turn (RecordingConfig)."""
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise OptionError(f"option --source {self.source!r}", "is not a source", f"use one of {', '.join(SOURCES)}")
+        for name in ("max_traces", "regressor_epochs", "agent_episodes", "calibration_generations"):
+            if getattr(self, name) < 0:
+                raise OptionError(f"option {name}", "must be >= 0", "give 0 for the profile's value or a count")
+        if 0 < self.max_traces < MIN_TRACES:
+            raise OptionError(f"option max_traces {self.max_traces}", f"keeps fewer than {MIN_TRACES} traces",
+                              f"give 0 (all) or at least {MIN_TRACES}, so that every split gets a trace")
+        if self.record_traces < 1:
+            raise OptionError("option record_traces", "must be >= 1", "record at least one trace")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One step's outcome: status is "done", "kept" (finished by an earlier, resumed run) or "skipped: why"."""
+
+    name: str
+    status: str
+    seconds: float
+    outputs: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class PipelineResult:
+    """The run folder, every step's result in order and the total wall time [s]."""
+
+    run: Run
+    steps: tuple[StepResult, ...]
+    seconds: float
+
+
+# --- the steps: each writes its artefacts atomically, records its manifest entry, returns outputs ---
+Step = Callable[[Run, PipelineConfig, bool, bool], list[str] | str]
+"""(run, config, progress, resume) -> outputs relative to the run, or a "skipped: why" text."""
+
+
+def _subset(run: Run, max_traces: int) -> None:
+    """Keep `max_traces` traces of `following`, evenly spread over the sorted ids (tracks stay whole)."""
+    ids = run.scan("following").select(pl.col("trace_id").unique().sort()).collect()["trace_id"]
+    keep = ids.gather_every(max(1, ids.len() // max_traces)).head(max_traces)
+    following = run.read("following").filter(pl.col("trace_id").is_in(keep.implode()))
+    run.write_table("following", following)
+    run.record_step("subset", {"max_traces": max_traces}, counts={"traces": keep.len(), "rows": following.height},
+                    outputs=["following.parquet"])
+
+
+def step_ingest(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
+    ingest(cfg.source, cfg.path, run.path, progress=progress)
+    if cfg.max_traces:
+        _subset(run, cfg.max_traces)
+    return ["following.parquet", *(["tracks.parquet"] if run.has("tracks") else [])]
+
+
+def step_classify(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
+    classify_run(run, StylesConfig(), TraceLabelConfig())
+    return ["tags.parquet", "trace_styles.parquet", "style_summary.parquet"]
+
+
+def step_fit(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
+    ensure_splits(run, seed=cfg.seed)
+    calibration = CalibrationConfig(seed=cfg.seed)
+    if cfg.calibration_generations:
+        calibration = dataclasses.replace(calibration, generations=cfg.calibration_generations)
+    fits = fit_baselines(run, tuple(FIT_FILES), STYLES, calibration, progress=progress)
+    outputs = [f"models/{FIT_FILES[kind]}_{style}.json" for kind, style in fits]
+    run.record_step("fit", calibration, counts={f"{k}_{s}": c.loss for (k, s), c in fits.items()}, outputs=outputs)
+    return outputs
+
+
+def regressor_configs(cfg: PipelineConfig) -> dict:
+    """Each style's RegressorConfig: the profile's preset with the pipeline's seed and epoch cap."""
+    configs = {style: dataclasses.replace(regressor_preset(style, cfg.profile), seed=cfg.seed) for style in STYLES}
+    if cfg.regressor_epochs:
+        configs = {s: dataclasses.replace(c, max_epochs=min(c.max_epochs, cfg.regressor_epochs)) for s, c in configs.items()}
+    return configs
+
+
+def step_train_regressors(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
+    configs = regressor_configs(cfg)
+    trained = train_regressors(run, configs, cfg.profile, progress=progress)
+    outputs = ["splits.parquet", *[f"models/dnn_{s}.safetensors" for s in trained]]
+    run.record_step("train-regressors", configs, inputs=[run.table_path("tags")],
+                    counts={s: m.meta for s, (m, _) in trained.items()}, outputs=outputs)
+    return outputs
+
+
+def agent_configs(cfg: PipelineConfig) -> tuple:
+    """(SACConfig, EnvConfig, AgentTrainingConfig) of the profile with the seed and, when set, the
+    episode cap n, under which each of these takes the smaller of the profile's value and: n // 2 random
+    episodes, curriculum from episode n // 2 over n // 4, evaluation every n // 2, checkpoints every n,
+    n // 4 parallel traces (so that episodes finish in several rounds)."""
+    sac, env, train = AGENT_PROFILES[cfg.profile]
+    train = dataclasses.replace(train, seed=cfg.seed)
+    n = cfg.agent_episodes
+    if n:
+        sac = dataclasses.replace(sac, random_episodes=min(sac.random_episodes, n // 2))
+        env = dataclasses.replace(env, limit_start_episode=min(env.limit_start_episode, n // 2),
+                                  limit_ramp_episodes=min(env.limit_ramp_episodes, n // 4))
+        train = dataclasses.replace(train, episodes=n, n_envs=min(train.n_envs, max(1, n // 4)),
+                                    eval_every=min(train.eval_every, max(1, n // 2)),
+                                    checkpoint_every=min(train.checkpoint_every, n))
+    return sac, env, train
+
+
+def step_train_agents(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
+    sac, env, train = agent_configs(cfg)
+    record = argparse.Namespace(record=True, connect=None)  # make_recorder's --record: a .rrd per agent
+    agents = agents_to_train(list(STYLES), train.ego_drl_styles)
+    for style, controller in agents:
+        with make_recorder(run, record, style, controller) as recorder:
+            train_style(run, style, controller, sac, env, train, resume=resume, progress=progress, recorder=recorder)
+        run.write_table("training_metrics", all_metrics(run))
+    outputs = ["training_metrics.parquet", "agents/", *_relative(run, "recordings/training_*.rrd")]
+    run.record_step("train-agents", config={"profile": cfg.profile, "sac": sac, "env": env, "training": train},
+                    counts={"agents": len(agents)}, outputs=outputs)
+    return outputs
+
+
+def step_evaluate(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
+    tables = evaluate_predictors(run, STYLES, progress=progress)
+    agents = evaluate_agents(run)
+    outputs = [f"{name}.parquet" for name in (*tables, "eval_agents")]
+    run.record_step("evaluate", {"styles": ",".join(STYLES)},
+                    counts={**{k: v.height for k, v in tables.items()}, "eval_agents": agents.height}, outputs=outputs)
+    return outputs
+
+
+def step_record(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
+    config = RecordingConfig(max_traces=cfg.record_traces)
+    rollouts = run.read("rollouts", "the demo's record step")
+    traces = choose_traces(rollouts, None, config.max_traces)
+    out = run.subdir("recordings") / "rollouts.rrd"
+    styles = run.read("trace_styles") if run.has("trace_styles") else None
+    record_rollouts(rollouts, _lengths(run, "the demo's record step"), traces, out, key=str(run.path.resolve()),
+                    trace_styles=styles, attribution=_attribution(run), config=config)
+    run.record_step("record", config=config, counts={"traces": len(traces)}, outputs=[str(out)],
+                    extra={"traces": traces})
+    return ["recordings/rollouts.rrd"]
+
+
+def _relative(run: Run, pattern: str) -> list[str]:
+    return [str(p.relative_to(run.path)) for p in sorted(run.path.glob(pattern))]
+
+
+STEPS: tuple[tuple[str, Step], ...] = (
+    ("ingest", step_ingest),
+    ("classify", step_classify),
+    ("fit", step_fit),
+    ("train-regressors", step_train_regressors),
+    ("train-agents", step_train_agents),
+    ("evaluate", step_evaluate),
+    ("record", step_record),
+)
+"""The steps in order, by their manifest command name; the report comes last (see run_pipeline)."""
+REPORT = "report"
+
+
+# --- running them ---------------------------------------------------------------------------------
+def prepare(out: Path, resume: bool) -> Run:
+    """The run folder: kept as it is with `resume`; an earlier demo's folder is emptied; any other
+    non-empty folder is refused (the demo never deletes what it did not write)."""
+    if resume or not out.exists() or not any(out.iterdir()):
+        return Run.create(out)
+    if not any(step.get("command") == DEMO for step in Run(out).manifest().get("steps", [])):
+        raise OptionError(f"--out {out}", "is a non-empty folder that no demo wrote",
+                          "give a new folder, or remove this one yourself")
+    shutil.rmtree(out)
+    return Run.create(out)
+
+
+def _say(progress: bool, text: str) -> None:
+    if progress:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _timed(name: str, index: int, total: int, action: Callable[[], list[str] | str], progress: bool) -> StepResult:
+    _say(progress, f"[{index}/{total}] {name} ...")
+    start = time.perf_counter()
+    outcome = action()
+    seconds = time.perf_counter() - start
+    status, outputs = (outcome, ()) if isinstance(outcome, str) else ("done", tuple(outcome))
+    _say(progress, f"[{index}/{total}] {name}: {status} in {seconds:.1f} s")
+    return StepResult(name, status, seconds, outputs)
+
+
+def run_pipeline(
+    out: str | Path, cfg: PipelineConfig = PipelineConfig(), report: Callable[[Run], Path] | None = None,
+    resume: bool = False, progress: bool = True,
+) -> PipelineResult:
+    """Run every step of STEPS, then `report(run)` (e.g. gallery.report.build; None skips it), into
+    `out`, printing a line per step with its wall time to stderr when `progress`. Each step records
+    its manifest entry once its artefacts are written, so an interrupted run keeps finished steps;
+    with `resume` those are kept and skipped, and agents continue from their checkpoints."""
+    start = time.perf_counter()
+    run = prepare(Path(out), resume)
+    finished = {step.get("command") for step in run.manifest().get("steps", [])} if resume else set()
+    run.record_step(DEMO, cfg, extra={"status": "started", "resume": resume})
+    total, results = len(STEPS) + 1, []
+    for index, (name, step) in enumerate(STEPS, start=1):
+        if name in finished:
+            results.append(_timed(name, index, total, lambda: "kept", progress))
+            continue
+        results.append(_timed(name, index, total, lambda step=step: step(run, cfg, progress, resume), progress))
+    results.append(_timed(REPORT, total, total, lambda: _report(run, report), progress))
+    seconds = time.perf_counter() - start
+    run.record_step(DEMO, cfg, extra={"status": "finished", "seconds": seconds,
+                                      "steps": {r.name: {"status": r.status, "seconds": r.seconds} for r in results}})
+    return PipelineResult(run, tuple(results), seconds)
+
+
+def _report(run: Run, report: Callable[[Run], Path] | None) -> list[str] | str:
+    if report is None:
+        return "skipped: no report builder"
+    path = report(run)
+    run.record_step(REPORT, outputs=[str(path)])
+    return [str(path.relative_to(run.path)) if path.is_relative_to(run.path) else str(path)]

@@ -1,0 +1,22 @@
+"""The C-DRL inference table (Sec. IV-D): per agent and style, RMSE to the regressor beside the
+paper's 0.282 / 0.043 / 0.013 m/s^2, constraint violations, minimum headway, RMS jerk, spacing error."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from aa_viz.evaluate_agents import summary
+from aa_viz.runs import Run
+from gallery._script import run_script
+from gallery._tables import write_table_artefact
+
+NAME = "agents_table"
+
+
+def make(run: Run) -> list[Path]:
+    return [write_table_artefact(run, NAME, summary(run.read("eval_agents", needed_by=f"table {NAME}")))]
+
+
+if __name__ == "__main__":
+    sys.exit(run_script(make))
