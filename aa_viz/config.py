@@ -32,6 +32,11 @@ class FollowingConfig:
     max_gap_s: float = 0.3
     """[s] a hole in the source data longer than this splits a trace; shorter holes (a few samples)
     are bridged by interpolation. Our choice (issue 2)."""
+    max_duration_s: float | None = None
+    """[s] cut traces longer than this into consecutive windows of round(max_duration_s / dt) steps,
+    each a trace of its own (the trace id's last field counts the windows); a last window shorter
+    than min_duration_s is dropped. None or inf keeps whole traces; `aa-viz ingest` sets 20 s for
+    the sources sample and openacc when unset. Our choice."""
 
 
 @dataclass(frozen=True)
@@ -221,6 +226,9 @@ class SACConfig:
     lambda_lr: float = 0.05
     """[-] dual-ascent step on the multiplier logit per finished episode, times (violation rate - b)
     (Roy et al. 2021 use gradient ascent on the logit; the step size is our choice)."""
+    matmul_dtype: Literal["float32", "bfloat16"] = "float32"
+    """precision of the networks' matmuls in an update (autocast; weights, losses and Adam stay
+    float32). "bfloat16" uses the CPU's AMX/AVX-512 BF16 units. Not in the paper; our choice."""
 
 
 @dataclass(frozen=True)

@@ -24,11 +24,13 @@ from aa_viz.traces import TraceBatch
 EVAL_AGENTS_COLUMNS = {
     "controller": pl.String, "style": pl.String, "trace_id": pl.String, "n_steps": pl.Int64,
     "rmse_to_regressor": pl.Float64, "n_violations": pl.Int64, "violation_share": pl.Float64,
-    "min_headway": pl.Float64, "rms_jerk": pl.Float64, "spacing_rmse": pl.Float64, "lagrange": pl.Float64,
+    "starts_in_violation": pl.Boolean, "n_violations_after_recovery": pl.Int64, "min_headway": pl.Float64, "rms_jerk": pl.Float64, "spacing_rmse": pl.Float64, "lagrange": pl.Float64,
 }
 """eval_agents.parquet, one row per agent, style and test trace: RMSE [m/s^2] of the agent's against the
-regressor's acceleration at the agent's states; steps with headway < omega (count and share); minimum
-headway [s]; RMS jerk [m/s^3]; RMSE [m] of the agent's gap against the human's; the agent's lambda."""
+regressor's acceleration at the agent's states; steps with headway < omega (count and share);
+whether the recorded trace already starts below omega, and the violation steps after the headway first
+reached omega (those the agent could have avoided; a trace that starts too close must first recover,
+which the 0.24 m/s^2 action-change limit makes take a while); minimum headway [s]; RMS jerk [m/s^3]; RMSE [m] of the agent's gap against the human's; the agent's lambda."""
 
 
 def load_agent(run: Run, style: str, controller: str) -> tuple[SACLagrangian, float] | None:
@@ -75,11 +77,15 @@ def trace_metrics(rollout: pl.DataFrame, following: pl.DataFrame, a_pred: np.nda
     """EVAL_AGENTS_COLUMNS of one agent's rollout (grouped by trace)."""
     human = following.select("trace_id", "step", pl.col("gap").alias("human_gap"))
     rows = rollout.with_columns(a_pred=pl.Series(a_pred)).join(human, on=["trace_id", "step"], how="left")
+    rows = rows.sort("controller", "trace_id", "step").with_columns(
+        recovered=(pl.col("cost") == 0).cum_max().over("controller", "trace_id"))
     return rows.group_by("controller", "style", "trace_id").agg(
         n_steps=pl.len().cast(pl.Int64),
         rmse_to_regressor=((pl.col("ego_a") - pl.col("a_pred")) ** 2).mean().sqrt(),
         n_violations=pl.col("cost").sum().cast(pl.Int64),
         violation_share=pl.col("cost").mean(),
+        starts_in_violation=pl.col("cost").first() > 0,
+        n_violations_after_recovery=pl.col("cost").filter(pl.col("recovered")).sum().cast(pl.Int64),
         min_headway=pl.col("headway").min(),
         rms_jerk=(pl.col("jerk") ** 2).mean().sqrt(),
         spacing_rmse=((pl.col("gap") - pl.col("human_gap")) ** 2).mean().sqrt(),
@@ -131,6 +137,8 @@ def summary(table: pl.DataFrame) -> pl.DataFrame:
         pl.col("rmse_to_regressor").mean(),
         pl.col("n_violations").sum(),
         pl.col("violation_share").mean(),
+        pl.col("starts_in_violation").sum().alias("traces_starting_in_violation"),
+        pl.col("n_violations_after_recovery").sum(),
         pl.col("min_headway").min(),
         pl.col("rms_jerk").mean(),
         pl.col("spacing_rmse").mean(),

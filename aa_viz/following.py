@@ -3,6 +3,8 @@ filters, resampling to the analysis step dt, lagged lead features, and what each
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import polars as pl
@@ -31,6 +33,7 @@ FIXES = {
     "min_speed": "lower --min-speed",
     "resample": "choose a --dt no longer than the traces",
     "lag_warmup": "lower --min-duration-s: every trace is shorter than three steps",
+    "max_duration": "raise --max-duration-s (or inf for whole traces)",
     "min_duration": "lower --min-duration-s",
 }
 
@@ -77,24 +80,42 @@ def pairs_from_tracks(tracks: pl.LazyFrame) -> pl.LazyFrame:
 LEAD = ("x", "v", "a", "length")  # the leader's TRACKS columns that PAIRS carries as lead_*
 
 
-def _lead_by_row(df: pl.DataFrame) -> pl.DataFrame | None:
-    """lead_* columns by row arithmetic, or None when some vehicle's rows are not contiguous
-    with one row per frame (then the arithmetic would point at the wrong rows)."""
-    rows = df.select("recording_id", "vehicle_id", "frame").with_row_index("row")
-    first = rows.group_by("recording_id", "vehicle_id").agg(
-        row0=pl.col("row").first(), f0=pl.col("frame").first(), n=pl.len(),
-        dense=(pl.col("row").last() - pl.col("row").first() + 1 == pl.len())
-        & (pl.col("frame").last() - pl.col("frame").first() + 1 == pl.len())
-        & (pl.col("frame").diff().drop_nulls() == 1).all(),
-    )
-    if not first["dense"].all():
+RUN = 1 << 32  # key = recording run * RUN + vehicle id (ids below 2**32)
+
+
+def _vehicle_key(df: pl.DataFrame, id_col: str) -> pl.DataFrame | None:
+    """Columns `key` (Int64: recording run * RUN + vehicle id) and `rec_run`, or None unless the rows come grouped by
+    recording, each vehicle's rows contiguous and ids ascending (highD's layout): then a
+    vehicle's rows are exactly one run of equal keys. Cheap adjacent-row tests only."""
+    rec_run = pl.col("recording_id").rle_id().cast(pl.Int64)
+    keys = df.select(key=rec_run * RUN + pl.col(id_col), rec_run=rec_run)
+    starts = df["recording_id"].filter(keys["rec_run"].diff().fill_null(1) != 0)
+    ok = df.select(ids=pl.col(id_col).min().ge(0) & pl.col(id_col).max().lt(RUN)).item() and \
+        keys.select((pl.col("key").diff() >= 0).all()).item()
+    if not (ok and starts.n_unique() == starts.len()):
         return None
-    look = df.select("recording_id", "leader_id", "frame").join(
-        first, left_on=["recording_id", "leader_id"], right_on=["recording_id", "vehicle_id"],
-        how="left", maintain_order="left")
-    offset = pl.col("frame") - pl.col("f0")
-    index = look.select(pl.when((offset >= 0) & (offset < pl.col("n")))
-                        .then(pl.col("row0").cast(pl.Int64) + offset)).to_series()
+    return keys
+
+
+def _lead_by_row(df: pl.DataFrame) -> pl.DataFrame | None:
+    """lead_* columns by row arithmetic (the leader's first row + frame offset, found by binary
+    search among the vehicles' first rows), or None when some vehicle's rows are not one
+    contiguous run with one row per frame (then the arithmetic would point at the wrong rows)."""
+    keys = _vehicle_key(df, "vehicle_id")
+    if keys is None:
+        return None
+    rows = df.select("frame", key=keys["key"]).with_row_index("row")
+    same = pl.col("key") == pl.col("key").shift(1)
+    if not rows.select((~same | (pl.col("frame").diff() == 1)).all()).item():
+        return None
+    first = rows.filter(~same.fill_null(False))
+    n = pl.concat([first["row"].cast(pl.Int64), pl.Series([df.height], dtype=pl.Int64)]).diff().drop_nulls()
+    want = keys["rec_run"] * RUN + df["leader_id"]
+    at = first["key"].search_sorted(want.fill_null(-1)).clip(0, first.height - 1)
+    hit = first[at].select(pl.col("key") == want, "row", "frame", n=n.gather(at))
+    offset = df["frame"] - hit["frame"]
+    index = hit.select(pl.when(pl.col("key") & (offset >= 0) & (offset < pl.col("n")))
+                       .then(pl.col("row").cast(pl.Int64) + offset)).to_series()
     return df.select(pl.col(c).gather(index).alias(f"lead_{c}") for c in LEAD)
 
 
@@ -104,12 +125,12 @@ def _load(data: PairData) -> pl.DataFrame:
     `piece` (trace index, one per vehicle so far); reject NaN/inf and duplicate frames."""
     where = f"{data.source} pairs"
     require_columns(data.pairs.collect_schema(), PAIRS, where, check_dtypes=False)
-    key = ["recording_id", "follower_id"]
-    new_vehicle = pl.any_horizontal(pl.col(c).ne_missing(pl.col(c).shift(1)) for c in key)
-    df = conform(data.pairs, PAIRS).with_columns(new=new_vehicle).collect()
-    if not _grouped(df):  # track sources arrive grouped: no sort, no copy
-        df = df.sort([*key, "frame"]).with_columns(new=new_vehicle)
-    df = df.with_columns(vid=pl.col("new").cum_sum().cast(pl.Int64)).drop("new")
+    df = conform(data.pairs, PAIRS).collect()
+    new, ordered = _new_vehicle(df)
+    if not ordered:  # track sources arrive grouped and sorted: no sort, no copy
+        df = df.sort("recording_id", "follower_id", "frame")
+        new, _ = _new_vehicle(df)
+    df = df.with_columns(vid=new.cum_sum().cast(pl.Int64))
     df = df.with_columns(piece="vid")
     _check_pairs(df, where)
     return df
@@ -136,15 +157,18 @@ def _check_pairs(df: pl.DataFrame, where: str) -> None:
         )
 
 
-def _grouped(df: pl.DataFrame) -> bool:
-    """True when each follower's rows are contiguous with frames increasing (a valid order for
-    extraction, e.g. highD's id-then-frame order), so sorting can be skipped. `new` flags the
-    first row of each run of one follower."""
-    runs = df.select(
-        runs=pl.col("new").sum(), back=(~pl.col("new") & (pl.col("frame").diff() <= 0)).any(),
-        vehicles=pl.struct("recording_id", "follower_id").n_unique(),
-    ).row(0, named=True)
-    return not runs["back"] and runs["runs"] == runs["vehicles"]
+def _new_vehicle(df: pl.DataFrame) -> tuple[pl.Series, bool]:
+    """Flags of each follower's first row, and whether each follower's rows are contiguous with
+    frames increasing (a valid order for extraction, e.g. highD's id-then-frame order)."""
+    keys = _vehicle_key(df, "follower_id")
+    if keys is not None:
+        new = keys["key"].ne_missing(keys["key"].shift(1))
+    else:
+        new = df.select(pl.any_horizontal(pl.col(c).ne_missing(pl.col(c).shift(1))
+                                          for c in ("recording_id", "follower_id"))).to_series()
+    back = df.select((~new & (pl.col("frame").diff() <= 0)).any()).item()
+    return new, not back and (keys is not None
+                              or new.sum() == df.select("recording_id", "follower_id").n_unique())
 
 
 def _split(df: pl.DataFrame, brk: pl.Expr) -> pl.DataFrame:
@@ -233,6 +257,23 @@ def _lag_warmup(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFra
     ).filter(pl.col("n") >= 2)
 
 
+def window_steps(cfg: FollowingConfig) -> int | None:
+    """Steps per window of cfg.max_duration_s (round(max_duration_s / dt)); None: no windows."""
+    if cfg.max_duration_s is None or math.isinf(cfg.max_duration_s):
+        return None
+    return max(1, round(cfg.max_duration_s / cfg.dt))
+
+
+def _max_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
+    """Cut each trace into windows of window_steps(cfg) steps, each a new trace with `step` from 0.
+    Runs after the lags, so a window's first steps keep the lead state from before its start."""
+    per = window_steps(cfg)
+    if per is None:
+        return df
+    window = pl.col("step") // per
+    return _split(df, window != window.shift(1)).with_columns(step=(pl.col("step") % per).cast(pl.Int32))
+
+
 def _min_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
     span = pl.col("t").max().over("piece") - pl.col("t").min().over("piece")
     return df.filter(span >= cfg.min_duration_s - 1e-9)
@@ -242,7 +283,7 @@ MASKS = (("vehicle_class", _vehicle_class), ("lane_change", _lane_change),
          ("no_leader", _no_leader))
 FILTERS = (("leader_change", _leader_change), ("data_gap", _data_gap), ("min_speed", _min_speed),
            ("resample", _resample), ("lag_warmup", _lag_warmup),
-           ("min_duration", _min_duration))
+           ("max_duration", _max_duration), ("min_duration", _min_duration))
 
 
 # --- driver ------------------------------------------------------------------------------
@@ -256,13 +297,25 @@ def _check(cfg: FollowingConfig, hz: float) -> None:
     ):
         if not ok:
             raise OptionError(f"option {option}", f"is {value}, must be {rule}", "give a valid value")
+    if cfg.max_duration_s is None:
+        return
+    per = window_steps(cfg) if cfg.max_duration_s > 0 else 0  # NaN and <= 0: no valid window
+    if per is not None and (per - 1) * cfg.dt < cfg.min_duration_s - 1e-9:
+        raise OptionError("option --max-duration-s", f"is {cfg.max_duration_s}: its windows would all be "
+                          f"shorter than --min-duration-s {cfg.min_duration_s}",
+                          "give at least min_duration_s + dt, or inf for whole traces")
+
+
+def _runs_of(sorted_ids: pl.Expr) -> pl.Expr:
+    """Distinct values of a non-decreasing column (vid, piece): a count of changes, no hashing."""
+    return sorted_ids.ne_missing(sorted_ids.shift(1)).sum()
 
 
 def _tally(name: str, df: pl.DataFrame, before: dict | None) -> dict:
     """Vehicles, traces and rows left (under the `keep` mask if set) and removed since `before`."""
     kept = (lambda e: e.filter(pl.col("keep"))) if "keep" in df.columns else (lambda e: e)
-    left = df.select(vehicles_left=kept(pl.col("vid")).n_unique(),
-                     traces_left=kept(pl.col("piece")).n_unique(),
+    left = df.select(vehicles_left=_runs_of(kept(pl.col("vid"))),
+                     traces_left=_runs_of(kept(pl.col("piece"))),
                      rows_left=kept(pl.col("vid")).len()).row(0, named=True)
     before = before or left
     removed = {f"{k}_removed": before[f"{k}_left"] - left[f"{k}_left"]
@@ -288,20 +341,31 @@ def extract_following(data: PairData, cfg: FollowingConfig | None = None) -> Fol
     present; leader change (splits); holes longer than cfg.max_gap_s (split; shorter ones are
     bridged by interpolation); ego speed below cfg.min_speed (rows dropped, trace split);
     resampling onto the dt grid aligned to each trace's start; the first two steps of every
-    trace (their lags t - dt, t - 2 dt are undefined) are dropped; traces shorter than
+    trace (their lags t - dt, t - 2 dt are undefined) are dropped; traces longer than
+    cfg.max_duration_s are cut into windows (step renumbered from 0); traces shorter than
     cfg.min_duration_s (last t - first t of what is kept) are dropped. The work runs on
     slices of about CHUNK_ROWS rows (whole vehicles each) to bound memory. Raises
     EmptySelectionError naming the filter that removed the last rows."""
+    return extract_batches([data], cfg)
+
+
+def extract_batches(batches: Iterable[PairData], cfg: FollowingConfig | None = None) -> FollowingResult:
+    """extract_following over batches of one source that share no vehicle (e.g. highD recordings
+    read a few at a time, so only one batch is in memory): the traces and counts are those of
+    one PairData holding every batch."""
     cfg = cfg or FollowingConfig()
-    _check(cfg, data.hz)
-    df = _load(data)
-    parts, tallies = [], []
-    for start, stop in _chunks(df):
-        part, rows = _extract(df.slice(start, stop - start), cfg, data.hz)
-        tallies.append(pl.DataFrame(rows, schema=COUNT_SCHEMA))
-        if part is not None:
-            parts.append(_finish(part, data.source))
-    counts = _add(tallies) if tallies else pl.DataFrame([_tally("input", df, None)], schema=COUNT_SCHEMA)
+    parts, tallies, first = [], [], None
+    for data in batches:
+        _check(cfg, data.hz)
+        df = _load(data)
+        first = first or _tally("input", df, None)
+        for start, stop in _chunks(df):
+            part, rows = _extract(df.slice(start, stop - start), cfg, data.hz)
+            tallies.append(pl.DataFrame(rows, schema=COUNT_SCHEMA))
+            if part is not None:
+                parts.append(_finish(part, data.source))
+        del df, data  # free this batch before the next one is read
+    counts = _add(tallies) if tallies else pl.DataFrame([first], schema=COUNT_SCHEMA)
     empty = counts.filter(pl.col("rows_left") == 0)
     if empty.height:
         raise _empty(empty["filter"][0], counts.head(empty.with_row_index()["index"][0] + 1))

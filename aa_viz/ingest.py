@@ -6,7 +6,9 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,13 +17,17 @@ from tqdm import tqdm
 
 from aa_viz.config import FollowingConfig
 from aa_viz.errors import OptionError
-from aa_viz.following import COUNT_SCHEMA, FollowingResult, extract_following, pairs_from_tracks
+from aa_viz.following import COUNT_SCHEMA, FollowingResult, extract_batches, pairs_from_tracks
 from aa_viz.runs import Run, default_run_name
 from data_adapters.errors import InvalidValueError
 from data_adapters.schema import PairData
 
 SOURCES = ("sample", "highd", "openacc", "pairs", "synthetic")
 NEEDS_PATH = ("highd", "openacc", "pairs")
+WINDOW_DEFAULTS = {"sample": 20.0, "openacc": 20.0}
+"""[s] max_duration_s used for these sources when the user leaves it unset: OpenACC's test-track
+runs last minutes each, while highD traces last ~10-25 s in view; 20-s windows give trace labels
+and train/val/test splits that behave like highD's. Our choice."""
 SYNTHETIC_ATTRIBUTION = (
     "Synthetic highD-format data from aa-viz's micro-simulation (data_adapters.synthetic); "
     "not measured traffic."
@@ -42,9 +48,13 @@ class SourceOptions:
     """data_adapters.synthetic.SyntheticConfig for --source synthetic."""
 
 
-def read_highd(path: str | Path, recordings: list[str] | None = None,
-               source: str = "highd") -> PairData:
-    """PairData of highD-format recordings: validated tracks and their follower/leader pairs."""
+BATCH_RECORDINGS = 4
+"""highD recordings read and extracted together: bounds memory to a few recordings' tracks
+(~1 GB for 4 full-length ones) while polars still has enough rows to use every core. Our choice."""
+
+
+def _frame_rate(path: str | Path, recordings: list[str] | None) -> float:
+    """[Hz] the one frame rate of the chosen recordings (InvalidValueError when they differ)."""
     from data_adapters import highd
 
     rates = highd.read_recording_meta(path, recordings)["frameRate"].unique()
@@ -53,17 +63,47 @@ def read_highd(path: str | Path, recordings: list[str] | None = None,
             f"{path}: recordingMeta column 'frameRate'", f"differs between recordings ({rates.to_list()})",
             "ingest recordings of one frame rate together (--recordings)",
         )
+    return float(rates[0])
+
+
+def read_highd(path: str | Path, recordings: list[str] | None = None,
+               source: str = "highd") -> PairData:
+    """PairData of highD-format recordings: validated tracks and their follower/leader pairs."""
+    from data_adapters import highd
+
+    hz = _frame_rate(path, recordings)
     tracks = highd.read_tracks(path, recordings).collect().lazy()  # parsed CSV freed here
     return PairData(
-        pairs=pairs_from_tracks(tracks), source=source, hz=float(rates[0]),
+        pairs=pairs_from_tracks(tracks), source=source, hz=hz,
         inputs=tuple(highd.input_files(path, recordings)), tracks=tracks,
         attribution=highd.ATTRIBUTION if source == "highd" else SYNTHETIC_ATTRIBUTION,
     )
 
 
+def read_highd_batches(path: str | Path, recordings: list[str] | None = None,
+                       source: str = "highd") -> Iterator[PairData]:
+    """read_highd of BATCH_RECORDINGS recordings at a time (for following.extract_batches),
+    after checking that all the chosen recordings share one frame rate. The next batch is read
+    in a thread while the caller works on this one (polars releases the GIL: both cores work)."""
+    from data_adapters import highd
+
+    recs = highd.select_recordings(path, recordings)
+    _frame_rate(path, recs)
+    batches = [recs[i:i + BATCH_RECORDINGS] for i in range(0, len(recs), BATCH_RECORDINGS)]
+    with ThreadPoolExecutor(max_workers=1) as reader:  # read the next batch while this one is used
+        ahead = reader.submit(read_highd, path, batches[0], source)
+        for following in [*batches[1:], None]:
+            data = ahead.result()
+            if following is not None:
+                ahead = reader.submit(read_highd, path, following, source)
+            yield data
+            del data
+
+
 def read_source(source: str, path: str | Path | None, options: SourceOptions,
-                workdir: Path) -> PairData:
-    """Call the adapter of `source` (imported here, so each adapter is needed only when used).
+                workdir: Path) -> Iterator[PairData]:
+    """Call the adapter of `source` (imported here, so each adapter is needed only when used);
+    highD-format sources come in batches of recordings, the others as one PairData.
     Synthetic data are generated into workdir/synthetic and read as highD."""
     if source not in SOURCES:
         raise OptionError("option --source", f"{source!r} is unknown", f"use one of {', '.join(SOURCES)}")
@@ -72,24 +112,37 @@ def read_source(source: str, path: str | Path | None, options: SourceOptions,
                           "give the file or folder to read")
     recordings = list(options.recordings) if options.recordings else None
     if source == "highd":
-        return read_highd(path, recordings)  # type: ignore[arg-type]
+        return read_highd_batches(path, recordings)  # type: ignore[arg-type]
     if source == "synthetic":
         from data_adapters import synthetic
 
         folder = workdir / "synthetic"
         synthetic.generate(folder, options.synthetic or synthetic.SyntheticConfig())
-        return read_highd(folder, recordings, source="synthetic")
+        return read_highd_batches(folder, recordings, source="synthetic")
     if source == "openacc":
         from data_adapters import openacc
 
-        return openacc.read(path, options.openacc)  # type: ignore[arg-type]
+        return iter([openacc.read(path, options.openacc)])  # type: ignore[arg-type]
     if source == "pairs":
         from data_adapters import pairs
 
-        return pairs.read(path, options.pairs)  # type: ignore[arg-type]
+        return iter([pairs.read(path, options.pairs)])  # type: ignore[arg-type]
     from data_adapters import sample
 
-    return sample.read()
+    return iter([sample.read()])
+
+
+def _keeping(batches: Iterator[PairData], seen: list[PairData]) -> Iterator[PairData]:
+    """The batches, each also appended to `seen` (for its tracks, inputs and attribution)."""
+    for data in batches:
+        seen.append(data)
+        yield data
+
+
+def _merged(seen: list[PairData]) -> PairData:
+    """One PairData describing every batch read: all their inputs and tracks."""
+    tracks = pl.concat([d.tracks for d in seen]) if seen[0].tracks is not None else None
+    return replace(seen[0], inputs=tuple(p for d in seen for p in d.inputs), tracks=tracks)
 
 
 def _publish(staging: Path, out: Path, has_tracks: bool) -> Run:
@@ -111,15 +164,22 @@ def _summary(result: FollowingResult) -> dict[str, int]:
             "followers": following.select("recording_id", "follower_id").n_unique()}
 
 
+def source_following(source: str, cfg: FollowingConfig) -> FollowingConfig:
+    """`cfg` with the source's max_duration_s (WINDOW_DEFAULTS) where it is unset (None)."""
+    if cfg.max_duration_s is None and source in WINDOW_DEFAULTS:
+        return replace(cfg, max_duration_s=WINDOW_DEFAULTS[source])
+    return cfg
+
+
 def ingest(source: str = "sample", path: str | Path | None = None, out: str | Path | None = None,
            following: FollowingConfig | None = None, options: SourceOptions | None = None,
            progress: bool = False) -> Run:
     """Read `source`, extract traces with `following`, write following.parquet (and
     tracks.parquet where the source has tracks) into `out` (default runs/ingest-<time>), then
-    record the manifest step (config, input hashes, counts per filter, attribution). Everything
+    record the manifest step (config with the max_duration_s used, input hashes, counts per filter, attribution). Everything
     is staged in a hidden folder beside `out` and moved in only on success: on any error `out`
     is left as it was. The counts are in `run.last_step("ingest")["counts"]`."""
-    cfg = following or FollowingConfig()
+    cfg = source_following(source, following or FollowingConfig())
     options = options or SourceOptions()
     out = Path(out) if out is not None else Path("runs") / default_run_name("ingest")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -127,14 +187,16 @@ def ingest(source: str = "sample", path: str | Path | None = None, out: str | Pa
     bar = tqdm(total=4, desc=f"ingest {source}", unit="step", disable=not progress)
     try:
         bar.set_postfix_str("reading")
-        data = read_source(source, path, options, staging)
+        seen: list[PairData] = []
+        batches = _keeping(read_source(source, path, options, staging), seen)
         bar.update()
         bar.set_postfix_str("extracting traces")
-        result = extract_following(data, cfg)
+        result = extract_batches(batches, cfg)
         bar.update()
         bar.set_postfix_str("writing tables")
         stage = Run(staging)
         outputs = [stage.write_table("following", result.following).name]
+        data = _merged(seen)
         if data.tracks is not None:
             outputs.append(stage.write_table("tracks", data.tracks).name)
         bar.update()

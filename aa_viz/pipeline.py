@@ -14,8 +14,8 @@ from pathlib import Path
 
 import polars as pl
 
-from aa_viz.agents.train import train_style
-from aa_viz.commands.agents import agents_to_train, all_metrics, make_recorder
+from aa_viz.agents.train import all_metrics, train_style
+from aa_viz.commands.agents import agents_to_train, make_recorder
 from aa_viz.commands.record import _attribution, _lengths
 from aa_viz.config import (
     AGENT_PROFILES,
@@ -45,7 +45,7 @@ MIN_TRACES = 7
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """What `aa-viz demo` runs; the last five fields shrink it (0: the profile's value), for tests."""
+    """What `aa-viz demo` runs: source, profile, seed, and knobs from max_traces on that shrink it."""
 
     source: str = "sample"
     """dataset kind, one of aa_viz.ingest.SOURCES; the bundled OpenACC sample by default."""
@@ -58,7 +58,7 @@ class PipelineConfig:
     """seed of the trace split, the calibrations, the regressors and the agents."""
     max_traces: int = 0
     """[traces] keep only this many traces after ingest, evenly spread over the sorted trace ids
-    (0: all; else at least MIN_TRACES, so that the 15 % validation split holds a trace). Our choice,
+    (0: all; else at least 7 = MIN_TRACES, so that the 15 % validation split holds a trace). Our choice,
     for tests and trial runs on large data."""
     regressor_epochs: int = 0
     """[epochs] cap on each regressor's training epochs (0: the profile's max_epochs)."""
@@ -103,8 +103,8 @@ class PipelineResult:
 
 
 # --- the steps: each writes its artefacts atomically, records its manifest entry, returns outputs ---
-Step = Callable[[Run, PipelineConfig, bool, bool], list[str] | str]
-"""(run, config, progress, resume) -> outputs relative to the run, or a "skipped: why" text."""
+Step = Callable[[Run, PipelineConfig, bool, bool], list[str]]
+"""(run, config, progress, resume) -> the step's outputs, relative to the run folder."""
 
 
 def _subset(run: Run, max_traces: int) -> None:

@@ -40,13 +40,15 @@ def _jsonable(value: Any) -> Any:
 
 
 def versions() -> dict[str, str]:
-    """Versions of Python, aa-viz and the main libraries, for the manifest."""
+    """Versions of Python, aa-viz and the main libraries, for the manifest (read from package
+    metadata, so nothing heavy is imported)."""
+    from importlib.metadata import PackageNotFoundError, version
+
     out = {"python": platform.python_version(), "aa_viz": __version__}
-    for name in ("polars", "numpy", "torch", "rerun", "streamlit"):
+    for name in ("polars", "numpy", "torch", "rerun-sdk", "streamlit", "viser"):
         try:
-            module = __import__(name)
-            out[name] = getattr(module, "__version__", "?")
-        except ImportError:
+            out[name] = version(name)
+        except PackageNotFoundError:
             continue
     return out
 

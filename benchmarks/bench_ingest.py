@@ -23,7 +23,7 @@ import numpy as np
 
 CACHE = Path(__file__).resolve().parent / ".cache"
 SIDES = {
-    "ours": "ours: data_adapters.highd + aa_viz.following (polars)",
+    "ours": "ours: data_adapters.highd + aa_viz.following (polars, batches)",
     "pandas": "pandas reference (read_csv + per-track groupby)",
     "ingest": "aa-viz ingest end to end (+ tracks.parquet, input hashes)",
 }
@@ -50,10 +50,10 @@ def synthetic_data(recordings: int, scale: float, cache: Path) -> tuple[Path, fl
 
 # --- the library -------------------------------------------------------------------------
 def run_ours(folder: Path, out: Path) -> dict:
-    from aa_viz.following import extract_following
-    from aa_viz.ingest import read_highd
+    from aa_viz.following import extract_batches
+    from aa_viz.ingest import read_highd_batches
 
-    following = extract_following(read_highd(folder)).following
+    following = extract_batches(read_highd_batches(folder)).following
     following.write_parquet(out / "following.parquet")
     return {"rows": following.height, "traces": following["trace_id"].n_unique()}
 

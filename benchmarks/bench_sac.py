@@ -4,6 +4,7 @@ three Adam optimisers, per-parameter soft update) against ours (critic ensemble,
 from __future__ import annotations
 
 import copy
+import statistics
 import time
 
 import torch
@@ -14,7 +15,7 @@ from aa_viz.agents.networks import Actor, mlp
 from aa_viz.agents.sac import SACLagrangian
 from aa_viz.config import SACConfig
 
-OBS_DIM, BATCH, UPDATES, WARMUP = 6, 128, 400, 30
+OBS_DIM, BATCH, UPDATES, WARMUP, REPEATS, THREADS = 6, 128, 200, 20, 5, 1
 
 
 class PlainSACLagrangian:
@@ -75,25 +76,37 @@ def filled_buffer(n: int = 20_000) -> ReplayBuffer:
 
 
 def updates_per_second(agent, buf: ReplayBuffer) -> float:
+    """Updates per CPU-second of this process (the machine is shared: wall time would count others' jobs)."""
     for _ in range(WARMUP):
         agent.update(buf.sample(BATCH))
-    start = time.perf_counter()
+    start = time.process_time()
     for _ in range(UPDATES):
         agent.update(buf.sample(BATCH))
-    return UPDATES / (time.perf_counter() - start)
+    return UPDATES / (time.process_time() - start)
 
 
 def main() -> None:
+    torch.set_num_threads(THREADS)
     torch.manual_seed(0)
     buf = filled_buffer()
-    plain = ours = 0.0
-    for _ in range(3):  # interleaved, best of three: the machine is shared
-        plain = max(plain, updates_per_second(PlainSACLagrangian(), buf))
-        ours = max(ours, updates_per_second(SACLagrangian(), buf))
-    print(f"torch threads: {torch.get_num_threads()}, batch {BATCH}, {UPDATES} updates per measurement")
-    print(f"plain eager SAC-Lagrangian: {plain:8.1f} updates/s")
-    print(f"aa_viz SAC-Lagrangian:      {ours:8.1f} updates/s")
-    print(f"{ours / plain:.1f}x")
+    makers = {
+        "plain eager, float32": PlainSACLagrangian,
+        "aa_viz, float32": lambda: SACLagrangian(SACConfig(matmul_dtype="float32")),
+        "aa_viz, bfloat16 matmuls": lambda: SACLagrangian(SACConfig(matmul_dtype="bfloat16")),
+    }
+    rates: dict[str, list[float]] = {name: [] for name in makers}
+    for _ in range(REPEATS):  # interleaved: every repetition measures each side under the same load
+        for name, make in makers.items():
+            rates[name].append(updates_per_second(make(), buf))
+    print(f"torch threads: {torch.get_num_threads()}, batch {BATCH}, {UPDATES} updates per measurement, "
+          f"median of {REPEATS} interleaved repetitions, updates per CPU-second")
+    median = {name: statistics.median(r) for name, r in rates.items()}
+    for name, rate in median.items():
+        print(f"{name:28s} {rate:8.1f} updates/s   (all: {', '.join(f'{r:.0f}' for r in rates[name])})")
+    default = SACConfig().matmul_dtype
+    ours = median["aa_viz, bfloat16 matmuls" if default == "bfloat16" else "aa_viz, float32"]
+    print(f"default SACConfig (matmul_dtype={default}) against plain eager:")
+    print(f"{ours / median['plain eager, float32']:.1f}x")
 
 
 if __name__ == "__main__":

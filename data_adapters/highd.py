@@ -247,23 +247,39 @@ def _load_raw(path: str | Path, recs: list[str]) -> pl.DataFrame:
                          "check that every XX_tracks.csv is a complete highD file") from err
 
 
-def _order_checks(raw: pl.DataFrame) -> tuple[pl.Expr, pl.Expr]:
+def _runs(raw: pl.DataFrame) -> pl.Series:
+    """Flags of the rows that start a run of one vehicle's rows (highD: one run per vehicle)."""
+    return raw.select(pl.col("rec").ne_missing(pl.col("rec").shift(1))
+                      | pl.col("id").ne_missing(pl.col("id").shift(1))).to_series()
+
+
+def _vehicles(raw: pl.DataFrame, starts: pl.Series, meta: pl.DataFrame) -> pl.DataFrame:
+    """One row per run of one vehicle's rows: rec, id, line (the run's first), and the meta
+    columns the tracks need (null where the vehicle has no tracksMeta row)."""
+    meta = meta.select(rec="recording_index", id="id", recording_id="recording_id",
+                       vehicle_class=pl.col("class").str.to_lowercase(),
+                       direction="drivingDirection", frame_rate="frameRate")
+    runs = raw.select("rec", "id", "line").filter(starts)
+    return runs.join(meta, on=["rec", "id"], how="left", maintain_order="left")
+
+
+def _order_checks(raw: pl.DataFrame, vehicles: pl.DataFrame) -> tuple[pl.Expr, pl.Expr]:
     """Boolean row expressions (duplicate (id, frame), frame going backwards within an id).
     Adjacent-row tests when each vehicle's rows are contiguous (highD's layout), else per group."""
-    key = pl.col("rec").cast(pl.Int64) * (1 << 40) + pl.col("id")
-    counts = raw.select(runs=(key != key.shift(1)).fill_null(True).sum(), ids=key.n_unique())
-    if counts["runs"][0] == counts["ids"][0]:
-        same = (key == key.shift(1)).fill_null(False)
+    if vehicles.height == vehicles.select("rec", "id").n_unique():
+        same = (pl.col("rec") == pl.col("rec").shift(1)) & (pl.col("id") == pl.col("id").shift(1))
+        same = same.fill_null(False)
         return (same & (pl.col("frame") == pl.col("frame").shift(1)),
                 same & (pl.col("frame") < pl.col("frame").shift(1)))
+    key = pl.col("rec").cast(pl.Int64) * (1 << 40) + pl.col("id")
     return (~pl.struct(key, "frame").is_first_distinct(),
             (pl.col("frame").diff().over(key) < 0).fill_null(False))
 
 
-def _check_tracks(raw: pl.DataFrame, meta: pl.DataFrame, files: list[Path]) -> None:
-    """One aggregate pass over the parsed tracks; on a problem, name the file, column and line."""
-    dup, back = _order_checks(raw)
+def _check_tracks(raw: pl.DataFrame, vehicles: pl.DataFrame, files: list[Path]) -> None:
+    """Aggregate passes over the parsed tracks; on a problem, name the file, column and line."""
     _check_filled(raw, files, USED, FINITE)
+    dup, back = _order_checks(raw, vehicles)
     flags = raw.select(dup=dup.any(), back=back.any()).row(0)
     for flag, expr, cls, problem, fix in (
         (flags[0], dup, DuplicateKeyError, "repeats an earlier row's (id, frame)",
@@ -275,8 +291,7 @@ def _check_tracks(raw: pl.DataFrame, meta: pl.DataFrame, files: list[Path]) -> N
             row = raw.filter(expr).row(0, named=True)
             raise cls(f"{files[row['rec']]}: line {row['line']} (id {row['id']}, frame {row['frame']})",
                       problem, fix)
-    known = meta.select(rec=pl.col("recording_index"), id=pl.col("id"))
-    orphans = raw.select("rec", "id", "line").join(known, on=["rec", "id"], how="anti")
+    orphans = vehicles.filter(pl.col("recording_id").is_null())
     if orphans.height:
         row = orphans.row(0, named=True)
         raise InvalidValueError(
@@ -286,19 +301,19 @@ def _check_tracks(raw: pl.DataFrame, meta: pl.DataFrame, files: list[Path]) -> N
         )
 
 
-def _to_tracks(raw: pl.LazyFrame, meta: pl.LazyFrame) -> pl.LazyFrame:
+def _to_tracks(raw: pl.DataFrame, starts: pl.Series, vehicles: pl.DataFrame) -> pl.LazyFrame:
     """Bounding box -> centre, length, width; drivingDirection 1 rotated by 180 degrees (x and y
-    negated, velocity and acceleration signs flipped) so x grows forward and v >= 0 for both."""
-    sign = pl.when(pl.col("drivingDirection") == 1).then(-1.0).otherwise(1.0)
-    meta = meta.select("recording_index", "id", "recording_id", "class", "drivingDirection",
-                       "frameRate")
-    tracks = raw.join(meta, left_on=["rec", "id"], right_on=["recording_index", "id"], how="left",
-                      maintain_order="left")
-    return tracks.select(
-        recording_id=pl.col("recording_id"),
+    negated, velocity and acceleration signs flipped) so x grows forward and v >= 0 for both.
+    Each row's vehicle columns are gathered from `vehicles` by the row's run index."""
+    run = starts.cum_sum().cast(pl.Int64) - 1
+    per_row = {c: pl.lit(vehicles[c]).gather(run) for c in
+               ("recording_id", "vehicle_class", "direction", "frame_rate")}
+    sign = pl.when(per_row["direction"] == 1).then(-1.0).otherwise(1.0)
+    return raw.lazy().select(
+        recording_id=per_row["recording_id"],
         vehicle_id=pl.col("id"),
         frame=pl.col("frame"),
-        t=(pl.col("frame") - 1) / pl.col("frameRate"),
+        t=(pl.col("frame") - 1) / per_row["frame_rate"],
         x=sign * (pl.col("x") + pl.col("width") / 2),
         y=sign * (pl.col("y") + pl.col("height") / 2),
         v=sign * pl.col("xVelocity"),
@@ -307,9 +322,9 @@ def _to_tracks(raw: pl.LazyFrame, meta: pl.LazyFrame) -> pl.LazyFrame:
         width=pl.col("height"),
         lane_id=pl.col("laneId"),
         leader_id=pl.when(pl.col("precedingId") != 0).then(pl.col("precedingId")),
-        vehicle_class=pl.col("class").str.to_lowercase(),
+        vehicle_class=per_row["vehicle_class"],
         src_dhw=pl.col("dhw"), src_thw=pl.col("thw"), src_ttc=pl.col("ttc"),
-        direction=pl.col("drivingDirection"),
+        direction=per_row["direction"],
     )
 
 
@@ -328,7 +343,9 @@ def read_tracks(path: str | Path, recordings: list[str] | None = None) -> pl.Laz
                          schema={"recording_id": pl.String, "recording_index": pl.Int32})
     meta = read_meta(path, recs).join(index, on="recording_id")
     raw = _load_raw(path, recs)
-    _check_tracks(raw, meta, files)
+    starts = _runs(raw)
+    vehicles = _vehicles(raw, starts, meta)
+    _check_tracks(raw, vehicles, files)
     columns = {**TRACKS, "src_dhw": pl.Float64, "src_thw": pl.Float64, "src_ttc": pl.Float64,
                "direction": pl.Int32}
-    return _to_tracks(raw.lazy(), meta.lazy()).cast(columns)  # type: ignore[arg-type]
+    return _to_tracks(raw, starts, vehicles).cast(columns)  # type: ignore[arg-type]

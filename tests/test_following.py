@@ -91,7 +91,8 @@ def test_fixture_gaps_and_headways_by_hand(fixture_result):
 def test_fixture_counts_per_filter(fixture_result):
     counts = {r["filter"]: r for r in fixture_result.counts.iter_rows(named=True)}
     assert list(counts) == ["input", "vehicle_class", "lane_change", "no_leader", "leader_change",
-                            "data_gap", "min_speed", "resample", "lag_warmup", "min_duration"]
+                            "data_gap", "min_speed", "resample", "lag_warmup", "max_duration",
+                            "min_duration"]
     assert (counts["input"]["vehicles_left"], counts["input"]["rows_left"]) == (8, 110)
     assert counts["vehicle_class"]["vehicles_removed"] == 2  # the two trucks of recording 01
     assert counts["lane_change"]["vehicles_removed"] == 1  # 02/3 moves from lane 6 to lane 5
@@ -229,3 +230,31 @@ def test_bad_pairs_name_column_follower_and_frame():
 def test_impossible_step_is_an_option_error():
     with pytest.raises(OptionError, match="--dt"):
         extract(make_pairs(np.arange(10) / 25, 25.0), 25.0, dt=0.0)
+
+
+def test_windows_cut_long_traces_renumber_steps_and_keep_lags():
+    t = np.arange(1125) / 25  # 45 s: 561 steps after the warm-up = windows of 250, 250, 61
+    lead_a = np.sin(t)
+    whole = extract(make_pairs(t, 25.0, lead_a=lead_a), 25.0).following
+    out = extract(make_pairs(t, 25.0, lead_a=lead_a), 25.0, max_duration_s=20.0)
+    windows = out.following.partition_by("trace_id", as_dict=True, maintain_order=True)
+    assert [k[0] for k in windows] == ["test:r:0001:0", "test:r:0001:1"]  # 4.8-s tail dropped
+    for trace in windows.values():
+        assert trace["step"].to_list() == list(range(250))
+    second = windows[("test:r:0001:1",)]
+    assert second["t"][0] == pytest.approx(whole["t"][250])  # consecutive, no gap between windows
+    assert second["lead_a_lag1"][0] == whole["lead_a"][249]  # lags from before the window start
+    assert second["lead_a_lag2"][0] == whole["lead_a"][248]
+    assert out.following.drop("trace_id", "step").equals(whole.head(500).drop("trace_id", "step"))
+    counts = {r["filter"]: r for r in out.counts.iter_rows(named=True)}
+    assert counts["max_duration"]["traces_removed"] == -2 and counts["max_duration"]["rows_removed"] == 0
+    assert counts["min_duration"]["traces_removed"] == 1 and counts["min_duration"]["rows_removed"] == 61
+
+
+def test_windows_off_by_default_or_inf_and_too_short_is_an_option_error():
+    t = np.arange(1125) / 25
+    whole = extract(make_pairs(t, 25.0), 25.0)
+    assert whole.following["trace_id"].n_unique() == 1
+    assert extract(make_pairs(t, 25.0), 25.0, max_duration_s=float("inf")).following.equals(whole.following)
+    with pytest.raises(OptionError, match="--max-duration-s"):  # 5-s windows, 10-s minimum
+        extract(make_pairs(t, 25.0), 25.0, max_duration_s=5.0)

@@ -68,7 +68,8 @@ def run(tmp_path) -> Run:
     run.write_table("eval_agents", pl.DataFrame({
         "controller": ["cdrl", "cdrl", "ego_drl"], "style": ["aggressive", "normal", "aggressive"],
         "trace_id": ["t:agg", "t:nrm", "t:agg"], "n_steps": [20, 25, 20], "rmse_to_regressor": [0.3, 0.05, 0.2],
-        "n_violations": [0, 0, 7], "violation_share": [0.0, 0.0, 0.35], "min_headway": [1.05, 1.4, 0.8],
+        "n_violations": [0, 0, 7], "violation_share": [0.0, 0.0, 0.35], "starts_in_violation": [False, False, True],
+        "n_violations_after_recovery": [0, 0, 5], "min_headway": [1.05, 1.4, 0.8],
         "rms_jerk": [0.5, 0.4, 0.9], "spacing_rmse": [2.0, 1.0, 3.0], "lagrange": [0.3, 0.0, 0.0],
     }))
     for style in STYLE_OF.values():

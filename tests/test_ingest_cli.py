@@ -161,3 +161,27 @@ def test_default_source_is_the_bundled_sample(tmp_path, capsys):
     step = json.loads((out / "manifest.json").read_text())["steps"][-1]
     assert step["source"] == "sample" and step["attribution"]
     assert not (out / "tracks.parquet").exists()
+
+
+def test_sample_is_cut_into_20_s_windows_unless_the_option_says_otherwise(tmp_path, capsys):
+    def run(name: str, *extra: str) -> tuple[pl.DataFrame, dict]:
+        assert main(["ingest", "--out", str(tmp_path / name), "--no-progress", *extra]) == 0
+        step = json.loads((tmp_path / name / "manifest.json").read_text())["steps"][-1]
+        return pl.read_parquet(tmp_path / name / "following.parquet"), step
+
+    windows, step = run("default")
+    assert step["config"]["following"]["max_duration_s"] == 20.0
+    assert windows["step"].max() == 249  # 250 steps of 0.08 s per window
+    assert "max_duration" in [c["filter"] for c in step["counts"]]
+    longer, step = run("longer", "--max-duration-s", "40")
+    assert step["config"]["following"]["max_duration_s"] == 40.0
+    assert longer["step"].max() == 499
+    whole, step = run("whole", "--max-duration-s", "inf")
+    assert whole["trace_id"].n_unique() < longer["trace_id"].n_unique() < windows["trace_id"].n_unique()
+    assert windows.height <= longer.height <= whole.height  # only the short tails are dropped
+
+
+def test_highd_keeps_whole_traces_by_default(data, tmp_path):
+    assert ingest(data, tmp_path / "run") == 0
+    step = json.loads((tmp_path / "run" / "manifest.json").read_text())["steps"][-1]
+    assert step["config"]["following"]["max_duration_s"] is None

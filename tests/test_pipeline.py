@@ -74,9 +74,10 @@ def test_recordings_read_back(demo):
     names = sorted(p.stem for p in (run.path / "recordings").glob("*.rrd"))
     assert names == sorted(["rollouts", *TRAINING_RECORDINGS])
     for name in names:
-        (store,) = RrdReader(run.path / "recordings" / f"{name}.rrd").recordings()
+        reader = RrdReader(run.path / "recordings" / f"{name}.rrd")
+        (store,) = reader.recordings()
         assert store.application_id == APPLICATION_ID
-        assert len(list(store.stream().to_chunks())) > 0, name
+        assert len(list(reader.stream(store=store).to_chunks())) > 0, name
 
 
 @pytest.mark.slow

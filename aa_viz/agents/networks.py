@@ -38,17 +38,17 @@ class Actor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and log std [B] of the pre-squash Gaussian (log std squashed into its bounds)."""
-        mean, log_std = self.head(self.trunk(obs)).unbind(-1)
+        mean, log_std = self.head(self.trunk(obs)).float().unbind(-1)  # float32 also under autocast
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1.0)
         return mean, log_std
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action [B] in [-a_bound, a_bound] [m/s^2] and its log-probability [B]."""
         mean, log_std = self(obs)
-        u = mean + log_std.exp() * torch.randn_like(mean)
-        squashed = torch.tanh(u)
-        log_normal = -0.5 * ((u - mean) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi)
-        log_prob = log_normal - torch.log(self.a_bound * (1 - squashed.pow(2)) + 1e-6)
+        eps = torch.randn_like(mean)  # u = mean + std * eps, so (u - mean) / std is eps itself
+        squashed = torch.tanh(mean + log_std.exp() * eps)
+        log_normal = -0.5 * eps.square() - log_std - 0.5 * math.log(2 * math.pi)
+        log_prob = log_normal - torch.log(self.a_bound * (1 - squashed.square()) + 1e-6)
         return self.a_bound * squashed, log_prob
 
     def greedy(self, obs: torch.Tensor) -> torch.Tensor:
@@ -78,4 +78,4 @@ class CriticEnsemble(nn.Module):
             h = torch.baddbmm(b.detach() if frozen else b, h, w.detach() if frozen else w)
             if i < last:
                 h = h.relu_()
-        return h.squeeze(-1)
+        return h.squeeze(-1).float()  # float32 also under autocast

@@ -46,6 +46,11 @@ class SACLagrangian:
         # The temperature shares the actor's Adam (same lr; its loss has no gradient in the actor).
         self.actor_opt = adam([*self.actor.parameters(), self.log_alpha], cfg.lr)
         self.critic_opt = adam(self.critics.parameters(), cfg.lr)
+        self.critic_params, self.target_params = list(self.critics.parameters()), list(self.targets.parameters())
+
+    def matmul_precision(self) -> torch.autocast:
+        """Forward passes' matmuls in SACConfig.matmul_dtype (weights, losses and Adam stay float32)."""
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.matmul_dtype == "bfloat16")
 
     def scale(self, obs: torch.Tensor) -> torch.Tensor:
         return obs.to(torch.float32) / self.obs_scale
@@ -62,32 +67,41 @@ class SACLagrangian:
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """One gradient step of critics, actor and temperature on a mini-batch; soft target update."""
-        cfg, lam = self.cfg, self.lagrange.value.to(torch.float32)
+        cfg, lam, n = self.cfg, self.lagrange.value.to(torch.float32), batch["reward"].shape[0]
         obs_n, next_n = self.scale(batch["obs"]), self.scale(batch["next_obs"])
         alpha = self.log_alpha.detach().exp()
-        with torch.no_grad():
-            next_a, next_logp = self.actor.sample(next_n)
+        # One actor pass draws a' ~ pi(.|s') for the targets and a ~ pi(.|s) for the actor loss: the
+        # actor does not change in between, so this is CleanRL's two passes in one.
+        with self.matmul_precision():
+            actions, logps = self.actor.sample(torch.cat([next_n, obs_n]))
+        next_a, next_logp, action, logp = actions[:n].detach(), logps[:n].detach(), actions[n:], logps[n:]
+        with torch.no_grad(), self.matmul_precision():
             q_next = self.targets(self.critic_input(next_n, next_a))
+        with torch.no_grad():
             live = cfg.gamma * (1.0 - batch["terminated"])
             y_r = batch["reward"] + live * (torch.minimum(q_next[0], q_next[1]) - alpha * next_logp)
             y_c = batch["cost"] + live * q_next[2]
             target = torch.stack([y_r, y_r, y_c])  # Q_r1, Q_r2 regress on y_r, Q_c on y_c
-        q = self.critics(self.critic_input(obs_n, batch["action"]))
+        # Critic loss: sum over the three critics of the mean squared TD error.
+        with self.matmul_precision():
+            q = self.critics(self.critic_input(obs_n, batch["action"]))
         critic_loss = (q - target).pow(2).mean(dim=1).sum()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
-        action, logp = self.actor.sample(obs_n)
-        q_pi = self.critics(self.critic_input(obs_n, action), frozen=True)
+        # Actor loss, on the updated critics (frozen): alpha log pi - (1 - lambda) min Q_r + lambda Q_c.
+        with self.matmul_precision():
+            q_pi = self.critics(self.critic_input(obs_n, action), frozen=True)
         actor_loss = (alpha * logp - (1.0 - lam) * torch.minimum(q_pi[0], q_pi[1]) + lam * q_pi[2]).mean()
+        # Temperature loss: -log alpha (log pi + target entropy).
         alpha_loss = -(self.log_alpha * (logp.detach() + cfg.target_entropy)).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         (actor_loss + alpha_loss).backward()  # disjoint parameters: one backward, one fused step
         self.actor_opt.step()
 
-        with torch.no_grad():
-            torch._foreach_lerp_(list(self.targets.parameters()), list(self.critics.parameters()), cfg.tau)
+        with torch.no_grad():  # soft target update: theta' <- (1 - tau) theta' + tau theta
+            torch._foreach_lerp_(self.target_params, self.critic_params, cfg.tau)
         return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(), "alpha": alpha}
 
     def state_dict(self) -> dict:

@@ -42,6 +42,8 @@ def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str =
             kwargs["choices"] = list(typing.get_args(hints[f.name]))
         elif default is not None:
             kwargs["type"] = type(default)
+        else:  # an optional field (`float | None`): parse as its non-None type
+            kwargs["type"] = next((t for t in typing.get_args(hints.get(f.name)) if t in (int, float)), str)
         group.add_argument(flag, **kwargs)
 
 

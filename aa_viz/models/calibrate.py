@@ -19,6 +19,7 @@ from aa_viz.closed_loop import drive
 from aa_viz.config import CalibrationConfig
 from aa_viz.errors import ModelFileError, OptionError
 from aa_viz.models import gipps, idm
+from aa_viz.models.files import read_model_json
 from aa_viz.traces import TraceBatch
 from data_adapters.io import write_text_atomic
 
@@ -157,14 +158,9 @@ def load_calibration(path: str | Path) -> Calibration:
     """Read a file written by save_calibration; ModelFileError for a missing, corrupt or foreign file."""
     path = Path(path)
     fix = "refit it with `aa-viz fit RUN`"
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise ModelFileError(f"calibration {path}", "does not exist", fix) from err
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ModelFileError(f"calibration {path}", f"is not valid JSON ({err})", fix) from err
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT or doc.get("kind") not in KINDS:
-        raise ModelFileError(f"calibration {path}", f"is not an aa-viz calibration (format {FORMAT!r})", fix)
+    doc = read_model_json(path, "calibration", FORMAT, fix)
+    if doc.get("kind") not in KINDS:
+        raise ModelFileError(f"calibration {path}", f"has an unknown model kind {doc.get('kind')!r}", fix)
     try:
         params = KINDS[doc["kind"]][0](**doc["params"])
         return Calibration(doc["kind"], params, doc["objective"], float(doc["loss"]), int(doc["n"]), float(doc["seconds"]))

@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 from aa_viz.config import RegressorConfig
 from aa_viz.errors import ModelFileError, OptionError
+from aa_viz.models.files import read_model_json
 from data_adapters.io import atomic_path, write_text_atomic
 
 FEATURES = (
@@ -93,14 +94,7 @@ class Regressor(torch.nn.Module):
 def _read_doc(path: Path) -> dict:
     """The model JSON, checked to be ours and to list exactly our features."""
     fix = "retrain it with `aa-viz train-regressors RUN`"
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise ModelFileError(f"model {path}", "does not exist", fix) from err
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ModelFileError(f"model {path}", f"is not valid JSON ({err})", fix) from err
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ModelFileError(f"model {path}", f"is not an aa-viz regressor (no format {FORMAT!r})", fix)
+    doc = read_model_json(path, "regressor", FORMAT, fix)
     if doc.get("features") != list(FEATURES):
         raise ModelFileError(f"model {path}", f"has features {doc.get('features')}, expected {list(FEATURES)}", fix)
     return doc
