@@ -1,5 +1,5 @@
 """Inference of the trained C-DRL and Ego_DRL agents on each style's held-out traces (paper Sec. IV-D):
-per-trace metrics to `eval_agents.parquet`, the rollouts appended to `rollouts.parquet`."""
+per-trace metrics to `eval_agents.parquet`, rollouts appended to `rollouts.parquet`; and the whole evaluate step."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from aa_viz.agents.style_data import load_regressor, style_batches
 from aa_viz.agents.train import BEST, CONTROLLERS, agent_folder
 from aa_viz.closed_loop import Controller
 from aa_viz.config import STYLES, EnvConfig, SACConfig
+from aa_viz.evaluate import evaluate_predictors
 from aa_viz.models.regressor import FEATURES
 from aa_viz.rewards import cost
 from aa_viz.rollout import simulate
@@ -143,3 +144,14 @@ def summary(table: pl.DataFrame) -> pl.DataFrame:
         pl.col("rms_jerk").mean(),
         pl.col("spacing_rmse").mean(),
     ).with_columns(paper_rmse=pl.col("style").replace_strict(paper.AGENT_RMSE, default=None)).sort("controller", "style")
+
+
+def evaluate_run(run: Run, styles: tuple[str, ...] = STYLES, progress: bool = True) -> dict[str, pl.DataFrame]:
+    """The whole `evaluate` step: the predictors (aa_viz.evaluate), then the agents where the run has
+    any; records the manifest step and returns every table written."""
+    tables = evaluate_predictors(run, styles, progress=progress)
+    if (run.path / "agents").is_dir():
+        tables["eval_agents"] = evaluate_agents(run, styles)
+    run.record_step("evaluate", {"styles": ",".join(styles)}, counts={k: v.height for k, v in tables.items()},
+                    outputs=[f"{name}.parquet" for name in tables])
+    return tables

@@ -17,7 +17,7 @@ from aa_viz import styles
 from aa_viz.config import STYLES
 from aa_viz.errors import RunError
 from aa_viz.ingest import ingest
-from aa_viz.runs import Run
+from aa_viz.runs import Run, step_attribution
 
 # Columns of `tags` the Styles page needs in memory (the rest is scanned per trace).
 VIEW_COLUMNS = (
@@ -286,8 +286,7 @@ def ingest_counts(step: dict[str, Any]) -> pl.DataFrame:
 
 def attribution(step: dict[str, Any]) -> str | None:
     """The data attribution recorded by ingest (its `attribution` field, else its config's)."""
-    config = step.get("config") if isinstance(step.get("config"), dict) else {}
-    return step.get("attribution") or config.get("attribution") or None
+    return step_attribution(step)
 
 
 def data_source(step: dict[str, Any]) -> str:

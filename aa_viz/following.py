@@ -57,8 +57,9 @@ def pairs_from_tracks(tracks: pl.LazyFrame) -> pl.LazyFrame:
     Collects `tracks`. When every vehicle's rows are contiguous and one per frame (highD's
     layout), the leader's row is found by arithmetic (first row + frame offset) and gathered;
     otherwise, by a hash join."""
-    df = tracks.collect()
-    extra = [c for c in df.columns if c.startswith("src_")]
+    extra = [c for c in tracks.collect_schema().names() if c.startswith("src_")]
+    df = tracks.select("recording_id", "vehicle_id", "leader_id", "frame", "t", *LEAD, "lane_id",
+                       "vehicle_class", *extra).collect()  # only what pairs need is computed
     ego = df.select(
         "recording_id", pl.col("vehicle_id").alias("follower_id"), "leader_id", "frame", "t",
         *(pl.col(src).alias(dst) for dst, src in (("ego_x", "x"), ("ego_v", "v"), ("ego_a", "a"),

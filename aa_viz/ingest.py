@@ -72,7 +72,7 @@ def read_highd(path: str | Path, recordings: list[str] | None = None,
     from data_adapters import highd
 
     hz = _frame_rate(path, recordings)
-    tracks = highd.read_tracks(path, recordings).collect().lazy()  # parsed CSV freed here
+    tracks = highd.read_tracks(path, recordings)  # a plan over the parsed, validated CSV
     return PairData(
         pairs=pairs_from_tracks(tracks), source=source, hz=hz,
         inputs=tuple(highd.input_files(path, recordings)), tracks=tracks,
@@ -92,10 +92,10 @@ def read_highd_batches(path: str | Path, recordings: list[str] | None = None,
     batches = [recs[i:i + BATCH_RECORDINGS] for i in range(0, len(recs), BATCH_RECORDINGS)]
     with ThreadPoolExecutor(max_workers=1) as reader:  # read the next batch while this one is used
         ahead = reader.submit(read_highd, path, batches[0], source)
-        for following in [*batches[1:], None]:
+        for upcoming in [*batches[1:], None]:
             data = ahead.result()
-            if following is not None:
-                ahead = reader.submit(read_highd, path, following, source)
+            if upcoming is not None:
+                ahead = reader.submit(read_highd, path, upcoming, source)
             yield data
             del data
 
@@ -133,9 +133,11 @@ def read_source(source: str, path: str | Path | None, options: SourceOptions,
 
 
 def _keeping(batches: Iterator[PairData], seen: list[PairData]) -> Iterator[PairData]:
-    """The batches, each also appended to `seen` (for its tracks, inputs and attribution)."""
+    """The batches, each also appended to `seen` (for its inputs, attribution and tracks, which
+    are computed here so that the parsed CSV behind them is freed with the batch)."""
     for data in batches:
-        seen.append(data)
+        seen.append(replace(data, pairs=pl.LazyFrame(), tracks=None if data.tracks is None
+                            else data.tracks.collect().lazy()))
         yield data
 
 

@@ -3,7 +3,6 @@ train agents, evaluate, record and report into one run folder, each step timed a
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import shutil
 import sys
@@ -14,9 +13,7 @@ from pathlib import Path
 
 import polars as pl
 
-from aa_viz.agents.train import all_metrics, train_style
-from aa_viz.commands.agents import agents_to_train, make_recorder
-from aa_viz.commands.record import _attribution, _lengths
+from aa_viz.agents.train import train_agents
 from aa_viz.config import (
     AGENT_PROFILES,
     STYLES,
@@ -27,11 +24,10 @@ from aa_viz.config import (
     regressor_preset,
 )
 from aa_viz.errors import OptionError
-from aa_viz.evaluate import evaluate_predictors
-from aa_viz.evaluate_agents import evaluate_agents
+from aa_viz.evaluate_agents import evaluate_run
 from aa_viz.ingest import SOURCES, ingest
 from aa_viz.predictors import FIT_FILES, fit_baselines, train_regressors
-from aa_viz.recording import RecordingConfig, choose_traces, record_rollouts
+from aa_viz.recording import RecordingConfig, record_run, training_recorder
 from aa_viz.runs import Run
 from aa_viz.splits import ensure_splits
 from aa_viz.styles import classify_run
@@ -135,9 +131,7 @@ def step_fit(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> lis
     if cfg.calibration_generations:
         calibration = dataclasses.replace(calibration, generations=cfg.calibration_generations)
     fits = fit_baselines(run, tuple(FIT_FILES), STYLES, calibration, progress=progress)
-    outputs = [f"models/{FIT_FILES[kind]}_{style}.json" for kind, style in fits]
-    run.record_step("fit", calibration, counts={f"{k}_{s}": c.loss for (k, s), c in fits.items()}, outputs=outputs)
-    return outputs
+    return [f"models/{FIT_FILES[kind]}_{style}.json" for kind, style in fits]
 
 
 def regressor_configs(cfg: PipelineConfig) -> dict:
@@ -151,10 +145,7 @@ def regressor_configs(cfg: PipelineConfig) -> dict:
 def step_train_regressors(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
     configs = regressor_configs(cfg)
     trained = train_regressors(run, configs, cfg.profile, progress=progress)
-    outputs = ["splits.parquet", *[f"models/dnn_{s}.safetensors" for s in trained]]
-    run.record_step("train-regressors", configs, inputs=[run.table_path("tags")],
-                    counts={s: m.meta for s, (m, _) in trained.items()}, outputs=outputs)
-    return outputs
+    return ["splits.parquet", *[f"models/dnn_{s}.safetensors" for s in trained]]
 
 
 def agent_configs(cfg: PipelineConfig) -> tuple:
@@ -177,38 +168,18 @@ def agent_configs(cfg: PipelineConfig) -> tuple:
 
 def step_train_agents(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
     sac, env, train = agent_configs(cfg)
-    record = argparse.Namespace(record=True, connect=None)  # make_recorder's --record: a .rrd per agent
-    agents = agents_to_train(list(STYLES), train.ego_drl_styles)
-    for style, controller in agents:
-        with make_recorder(run, record, style, controller) as recorder:
-            train_style(run, style, controller, sac, env, train, resume=resume, progress=progress, recorder=recorder)
-        run.write_table("training_metrics", all_metrics(run))
-    outputs = ["training_metrics.parquet", "agents/", *_relative(run, "recordings/training_*.rrd")]
-    run.record_step("train-agents", config={"profile": cfg.profile, "sac": sac, "env": env, "training": train},
-                    counts={"agents": len(agents)}, outputs=outputs)
-    return outputs
+    train_agents(run, list(STYLES), sac, env, train, profile=cfg.profile, resume=resume, progress=progress,
+                 recorder_for=lambda style, controller: training_recorder(run, style, controller))
+    return ["training_metrics.parquet", "agents/", *_relative(run, "recordings/training_*.rrd")]
 
 
 def step_evaluate(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
-    tables = evaluate_predictors(run, STYLES, progress=progress)
-    agents = evaluate_agents(run)
-    outputs = [f"{name}.parquet" for name in (*tables, "eval_agents")]
-    run.record_step("evaluate", {"styles": ",".join(STYLES)},
-                    counts={**{k: v.height for k, v in tables.items()}, "eval_agents": agents.height}, outputs=outputs)
-    return outputs
+    return [f"{name}.parquet" for name in evaluate_run(run, STYLES, progress=progress)]
 
 
 def step_record(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
-    config = RecordingConfig(max_traces=cfg.record_traces)
-    rollouts = run.read("rollouts", "the demo's record step")
-    traces = choose_traces(rollouts, None, config.max_traces)
-    out = run.subdir("recordings") / "rollouts.rrd"
-    styles = run.read("trace_styles") if run.has("trace_styles") else None
-    record_rollouts(rollouts, _lengths(run, "the demo's record step"), traces, out, key=str(run.path.resolve()),
-                    trace_styles=styles, attribution=_attribution(run), config=config)
-    run.record_step("record", config=config, counts={"traces": len(traces)}, outputs=[str(out)],
-                    extra={"traces": traces})
-    return ["recordings/rollouts.rrd"]
+    out, _ = record_run(run, config=RecordingConfig(max_traces=cfg.record_traces))
+    return [str(out.relative_to(run.path))]
 
 
 def _relative(run: Run, pattern: str) -> list[str]:

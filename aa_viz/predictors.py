@@ -60,7 +60,7 @@ def fit_baselines(
     run: Run, kinds=("idm", "gipps"), styles=STYLES, cfg: CalibrationConfig = DEFAULT_CALIBRATION, progress: bool = True,
 ) -> dict[tuple[str, str], Calibration]:
     """Calibrate each kind per style on the style's training rows (open loop) or training traces
-    (closed loop) and save `models/<idm_mae|gipps>_<style>.json`."""
+    (closed loop), save `models/<idm_mae|gipps>_<style>.json` and record the manifest step."""
     tags = run.read("tags", "aa-viz fit")
     splits = ensure_splits(run)
     closed = cfg.objective == "closed_loop"
@@ -77,6 +77,8 @@ def fit_baselines(
             cal = fit(kind, data, cfg, progress)
             save_calibration(model_path(run, FIT_FILES[kind], style, ".json"), cal, style, config=dataclasses.asdict(cfg))
             out[(kind, style)] = cal
+    run.record_step("fit", cfg, counts={f"{k}_{s}": c.loss for (k, s), c in out.items()},
+                    outputs=[f"models/{FIT_FILES[k]}_{s}.json" for k, s in out])
     return out
 
 
@@ -84,7 +86,8 @@ def train_regressors(
     run: Run, configs: dict[str, RegressorConfig], profile: str = "paper", progress: bool = True,
 ) -> dict[str, tuple[Regressor, pl.DataFrame]]:
     """Train and save `models/dnn_<style>` and `regressor_history_<style>.parquet` per style of `configs`
-    (e.g. regressor_preset(style, profile)); rows split as each config's split_by says."""
+    (e.g. regressor_preset(style, profile)); rows split as each config's split_by says; records the
+    manifest step."""
     tags = run.read("tags", "aa-viz train-regressors")
     splits = ensure_splits(run)
     out = {}
@@ -96,6 +99,9 @@ def train_regressors(
         model.save(model_path(run, "dnn", style, ".json"))
         run.write_table(f"regressor_history_{style}", history)
         out[style] = (model, history)
+    run.record_step("train-regressors", configs, inputs=[run.table_path("tags")],
+                    counts={s: m.meta for s, (m, _) in out.items()},
+                    outputs=["splits.parquet", *[f"models/dnn_{s}.safetensors" for s in out]])
     return out
 
 

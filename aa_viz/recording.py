@@ -25,6 +25,7 @@ from aa_viz.rerun_io import (
     send_scalars,
     time_columns,
 )
+from aa_viz.runs import Run
 from aa_viz.scene import LEAD, Scene, SceneConfig, group_color, scene_from_rollouts
 from data_adapters.errors import EmptySelectionError
 from data_adapters.io import atomic_path
@@ -281,3 +282,34 @@ def training_blueprint() -> rrb.Blueprint:
     views = [rrb.TimeSeriesView(origin=f"/training/{name}", name=name) for name in TRAINING_CURVES]
     return rrb.Blueprint(rrb.Grid(*views, rrb.TimeSeriesView(origin="/eval", name="evaluation")),
                          rrb.TimePanel(timeline="episode"))
+
+
+def training_recorder(run: Run, style: str, controller: str, record: bool = True,
+                      connect: str | None = None) -> TrainingRecorder:
+    """The TrainingRecorder of one agent: `recordings/training_<style>[_<controller>].rrd` when `record`,
+    streamed live to `connect` when given."""
+    name = f"training_{style}.rrd" if controller == "cdrl" else f"training_{style}_{controller}.rrd"
+    path = run.subdir("recordings") / name if record else None
+    return TrainingRecorder(path, connect, key=f"train-agents:{style}:{controller}")
+
+
+def trace_lengths(run: Run, needed_by: str) -> pl.DataFrame:
+    """Per trace the ego and lead vehicle lengths [m] from the run's `following` table."""
+    return (run.scan("following", needed_by).group_by("trace_id")
+            .agg(pl.col("ego_length", "lead_length").first()).collect())
+
+
+def record_run(run: Run, traces: list[str] | None = None, out: Path | None = None,
+               config: RecordingConfig = RecordingConfig(), scene_config: SceneConfig = SceneConfig()) -> tuple[Path, list[str]]:
+    """Record the run's rollouts of `traces` (default: chosen by config.max_traces) to `out` (default
+    recordings/rollouts.rrd) with the trace styles and data attribution; records the manifest step."""
+    rollouts = run.read("rollouts", "aa-viz record")
+    chosen = choose_traces(rollouts, traces, config.max_traces)
+    out = out or run.subdir("recordings") / "rollouts.rrd"
+    lengths = trace_lengths(run, "aa-viz record")
+    styles = run.read("trace_styles") if run.has("trace_styles") else None
+    record_rollouts(rollouts, lengths, chosen, out, key=str(run.path.resolve()), trace_styles=styles,
+                    attribution=run.attribution(), config=config, scene_config=scene_config)
+    run.record_step("record", config=config, counts={"traces": len(chosen)}, outputs=[str(out)],
+                    extra={"traces": chosen})
+    return out, chosen

@@ -174,12 +174,22 @@ class Run:
         manifest.setdefault("steps", []).append(step)
         self.write_json(MANIFEST, manifest)
 
+    def attribution(self) -> str | None:
+        """The data attribution recorded by ingest, which must travel with the data and its results."""
+        return step_attribution(self.last_step("ingest") or {})
+
     def last_step(self, command: str) -> dict[str, Any] | None:
         """The newest manifest entry of `command`, or None."""
         for step in reversed(self.manifest().get("steps", [])):
             if step.get("command") == command:
                 return step
         return None
+
+
+def step_attribution(step: dict[str, Any]) -> str | None:
+    """A manifest step's attribution (its `attribution` field, else its config's), or None."""
+    config = step.get("config") if isinstance(step.get("config"), dict) else {}
+    return step.get("attribution") or config.get("attribution") or None
 
 
 # Which command writes each table, for error messages.
@@ -194,5 +204,6 @@ TABLE_PRODUCERS = {
     "eval_cross_style": "aa-viz evaluate RUN",
     "eval_agents": "aa-viz evaluate RUN",
     "rollouts": "aa-viz evaluate RUN",
+    "eval_closed_loop_summary": "aa-viz evaluate RUN",
     "training_metrics": "aa-viz train-agents RUN",
 }

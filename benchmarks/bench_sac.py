@@ -1,5 +1,5 @@
-"""SAC-Lagrangian updates per second: a plain eager PyTorch implementation (three separate critic MLPs,
-three Adam optimisers, per-parameter soft update) against ours (critic ensemble, fused Adam)."""
+"""SAC-Lagrangian updates per CPU-second at Table III sizes: plain eager PyTorch (CleanRL-style: separate
+critic MLPs, four Adams, autograd) against ours (critic ensemble, hand-written gradients, fused Adam)."""
 
 from __future__ import annotations
 

@@ -13,9 +13,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aa_viz import following
+from aa_viz import ingest as ingest_module
 from aa_viz.config import FollowingConfig
 from aa_viz.errors import OptionError
-from aa_viz.following import extract_following, pairs_from_tracks
+from aa_viz.following import extract_batches, extract_following, pairs_from_tracks
 from data_adapters import highd
 from data_adapters.errors import DuplicateKeyError, EmptySelectionError, InvalidValueError
 from data_adapters.schema import FOLLOWING, PAIRS, PairData, conform
@@ -258,3 +259,11 @@ def test_windows_off_by_default_or_inf_and_too_short_is_an_option_error():
     assert extract(make_pairs(t, 25.0), 25.0, max_duration_s=float("inf")).following.equals(whole.following)
     with pytest.raises(OptionError, match="--max-duration-s"):  # 5-s windows, 10-s minimum
         extract(make_pairs(t, 25.0), 25.0, max_duration_s=5.0)
+
+
+def test_recordings_in_batches_give_the_same_traces_and_counts(fixture_result, monkeypatch):
+    assert following._lead_by_row(highd.read_tracks(FIXTURE).collect()) is not None  # fast path
+    monkeypatch.setattr(ingest_module, "BATCH_RECORDINGS", 1)  # 01, then 02, read ahead
+    batched = extract_batches(ingest_module.read_highd_batches(FIXTURE), SHORT)
+    assert batched.following.equals(fixture_result.following)
+    assert batched.counts.equals(fixture_result.counts)

@@ -29,6 +29,9 @@ class SACLagrangian:
                y_c = c + gamma (1 - d) Q_c'(s', a'),  a' ~ pi(.|s');
       actor:   alpha log pi(a|s) - (1 - lambda) min Q_r1,2(s, a) + lambda Q_c(s, a),  a ~ pi(.|s);
       alpha:   -log alpha (log pi(a|s) + target_entropy)  (Haarnoja et al. 2018).
+    The gradients of these losses are written out by hand (Actor.backward, CriticEnsemble.backward; a
+    test checks them against autograd): at batch 128 an update is bound by per-op overhead, and this takes
+    it from ~330 tensor ops (autograd) to ~210.
     `constrained=False` is Ego_DRL: lambda fixed at 0."""
 
     def __init__(self, cfg: SACConfig = SACConfig(), env_cfg: EnvConfig = EnvConfig(), constrained: bool = True):
@@ -65,44 +68,45 @@ class SACLagrangian:
         action = self.actor.greedy(obs_n) if deterministic else self.actor.sample(obs_n)[0]
         return action.to(torch.float64)
 
+    @torch.no_grad()  # gradients are written out by hand (the networks' `backward`), no autograd graph
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """One gradient step of critics, actor and temperature on a mini-batch; soft target update."""
         cfg, lam, n = self.cfg, self.lagrange.value.to(torch.float32), batch["reward"].shape[0]
         obs_n, next_n = self.scale(batch["obs"]), self.scale(batch["next_obs"])
         alpha = self.log_alpha.detach().exp()
-        # One actor pass draws a' ~ pi(.|s') for the targets and a ~ pi(.|s) for the actor loss: the
-        # actor does not change in between, so this is CleanRL's two passes in one.
         with self.matmul_precision():
-            actions, logps = self.actor.sample(torch.cat([next_n, obs_n]))
-        next_a, next_logp, action, logp = actions[:n].detach(), logps[:n].detach(), actions[n:], logps[n:]
-        with torch.no_grad(), self.matmul_precision():
-            q_next = self.targets(self.critic_input(next_n, next_a))
-        with torch.no_grad():
+            # One actor pass draws a' ~ pi(.|s') for the targets and a ~ pi(.|s) for the actor loss: the
+            # actor does not change in between, so this is CleanRL's two passes in one.
+            both = self.actor.draw(torch.cat([next_n, obs_n]))
+            pi = both.rows(slice(n, None))
+            # Targets: y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')), y_c = c + gamma (1 - d) Q_c'.
+            q_next = self.targets(self.critic_input(next_n, both.action[:n]))
             live = cfg.gamma * (1.0 - batch["terminated"])
-            y_r = batch["reward"] + live * (torch.minimum(q_next[0], q_next[1]) - alpha * next_logp)
+            y_r = batch["reward"] + live * (torch.minimum(q_next[0], q_next[1]) - alpha * both.log_prob[:n])
             y_c = batch["cost"] + live * q_next[2]
-            target = torch.stack([y_r, y_r, y_c])  # Q_r1, Q_r2 regress on y_r, Q_c on y_c
-        # Critic loss: sum over the three critics of the mean squared TD error.
-        with self.matmul_precision():
-            q = self.critics(self.critic_input(obs_n, batch["action"]))
-        critic_loss = (q - target).pow(2).mean(dim=1).sum()
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
+            # Critic loss: sum over Q_r1, Q_r2 (on y_r) and Q_c (on y_c) of the mean squared TD error.
+            q, inputs = self.critics.values(self.critic_input(obs_n, batch["action"]))
+            td = q - torch.stack([y_r, y_r, y_c])
+            critic_loss = td.square().mean(dim=1).sum()
+            self.critics.backward(2.0 * td / n, inputs, weights=True)  # d critic_loss / d Q
+            self.critic_opt.step()
 
-        # Actor loss, on the updated critics (frozen): alpha log pi - (1 - lambda) min Q_r + lambda Q_c.
-        with self.matmul_precision():
-            q_pi = self.critics(self.critic_input(obs_n, action), frozen=True)
-        actor_loss = (alpha * logp - (1.0 - lam) * torch.minimum(q_pi[0], q_pi[1]) + lam * q_pi[2]).mean()
-        # Temperature loss: -log alpha (log pi + target entropy).
-        alpha_loss = -(self.log_alpha * (logp.detach() + cfg.target_entropy)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        (actor_loss + alpha_loss).backward()  # disjoint parameters: one backward, one fused step
-        self.actor_opt.step()
+            # Actor loss, on the updated critics (frozen): mean(alpha log pi - (1 - lambda) min Q_r + lambda Q_c).
+            q_pi, inputs = self.critics.values(self.critic_input(obs_n, pi.action))
+            first = q_pi[0] <= q_pi[1]
+            actor_loss = (alpha * pi.log_prob - (1.0 - lam) * torch.where(first, q_pi[0], q_pi[1])
+                          + lam * q_pi[2]).mean()
+            reward_weight = -(1.0 - lam) / n  # d actor_loss / d Q of the smaller reward critic
+            grad_q = torch.stack([reward_weight * first, reward_weight * ~first, (lam / n).expand(n)])
+            grad_action = self.critics.backward(grad_q, inputs, weights=False)[:, -1] / self.a_bound
+            self.actor.backward(pi, grad_action, alpha / n)  # d actor_loss / d log pi = alpha / n
+            # Temperature loss -mean(log alpha (log pi + target entropy)): its gradient in log alpha.
+            self.log_alpha.grad = -(pi.log_prob + cfg.target_entropy).mean()
+            self.actor_opt.step()
 
-        with torch.no_grad():  # soft target update: theta' <- (1 - tau) theta' + tau theta
-            torch._foreach_lerp_(self.target_params, self.critic_params, cfg.tau)
-        return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(), "alpha": alpha}
+        # Soft target update: theta' <- (1 - tau) theta' + tau theta.
+        torch._foreach_lerp_(self.target_params, self.critic_params, cfg.tau)
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "alpha": alpha}
 
     def state_dict(self) -> dict:
         """Everything an exact resume needs (networks, targets, optimisers, temperature, multiplier)."""

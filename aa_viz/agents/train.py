@@ -18,6 +18,7 @@ from aa_viz.agents.sac import SACLagrangian
 from aa_viz.agents.style_data import load_regressor, style_batches
 from aa_viz.config import STYLES, AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.env import OBS_NAMES, BatchedCarFollowingEnv, delta_a_limit, run_episodes
+from aa_viz.errors import OptionError
 from aa_viz.runs import Run
 from aa_viz.traces import TraceBatch
 from data_adapters.io import atomic_path
@@ -250,3 +251,38 @@ def all_metrics(run: Run) -> pl.DataFrame:
         if (path := agent_folder(run, style, controller) / METRICS).is_file()
     ]
     return pl.concat(frames) if frames else pl.DataFrame()
+
+
+def agents_to_train(styles: list[str], ego_drl_styles: tuple[str, ...]) -> list[tuple[str, str]]:
+    """(style, controller) pairs: a C-DRL agent per style, Ego_DRL for the styles in ego_drl_styles."""
+    unknown = [s for s in ego_drl_styles if s not in STYLES]
+    if unknown:
+        raise OptionError(f"--ego-drl-styles {','.join(ego_drl_styles)}", f"names unknown styles {unknown}",
+                          f"use a comma-separated subset of {','.join(STYLES)} (or '' for none)")
+    return [(s, "cdrl") for s in styles] + [(s, "ego_drl") for s in styles if s in ego_drl_styles]
+
+
+def train_agents(
+    run: Run, styles: list[str], sac_cfg: SACConfig, env_cfg: EnvConfig, train_cfg: AgentTrainingConfig,
+    profile: str = "", resume: bool = False, progress: bool = True, recorder_for=None, on_done=None,
+) -> pl.DataFrame:
+    """Train every agent of `agents_to_train`, one after the other; after each, rewrite the run's
+    training_metrics.parquet (all agents so far); finally record the manifest step.
+
+    `recorder_for(style, controller)` may give a training recorder (closed after the agent);
+    `on_done(style, controller, metrics)` is called after each agent (e.g. to print a line)."""
+    agents = agents_to_train(styles, train_cfg.ego_drl_styles)
+    for style, controller in agents:
+        recorder = recorder_for(style, controller) if recorder_for is not None else None
+        try:
+            metrics = train_style(run, style, controller, sac_cfg, env_cfg, train_cfg, resume=resume,
+                                  progress=progress, recorder=recorder)
+        finally:
+            if recorder is not None:
+                recorder.close()
+        run.write_table("training_metrics", all_metrics(run))
+        if on_done is not None:
+            on_done(style, controller, metrics)
+    run.record_step("train-agents", config={"profile": profile, "sac": sac_cfg, "env": env_cfg, "training": train_cfg},
+                    counts={"agents": len(agents)}, outputs=["training_metrics.parquet", "agents/"])
+    return all_metrics(run)

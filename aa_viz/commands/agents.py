@@ -7,30 +7,10 @@ import argparse
 
 import polars as pl
 
-from aa_viz.agents.train import all_metrics, train_style
+from aa_viz.agents.train import train_agents
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import AGENT_PROFILES, STYLES, AgentTrainingConfig, EnvConfig, SACConfig
-from aa_viz.errors import OptionError
 from aa_viz.runs import Run
-
-
-def make_recorder(run: Run, args: argparse.Namespace, style: str, controller: str):
-    """A TrainingRecorder when --record or --connect is given (imported only then), else None."""
-    if not (args.record or args.connect):
-        return None
-    from aa_viz.recording import TrainingRecorder
-
-    name = f"training_{style}.rrd" if controller == "cdrl" else f"training_{style}_{controller}.rrd"
-    path = run.subdir("recordings") / name if args.record else None
-    return TrainingRecorder(path, args.connect, key=f"train-agents:{style}:{controller}")
-
-
-def agents_to_train(styles: list[str], ego_drl_styles: tuple[str, ...]) -> list[tuple[str, str]]:
-    unknown = [s for s in ego_drl_styles if s not in STYLES]
-    if unknown:
-        raise OptionError(f"--ego-drl-styles {','.join(ego_drl_styles)}", f"names unknown styles {unknown}",
-                          f"use a comma-separated subset of {','.join(STYLES)} (or '' for none)")
-    return [(s, "cdrl") for s in styles] + [(s, "ego_drl") for s in styles if s in ego_drl_styles]
 
 
 def final_line(metrics: pl.DataFrame, style: str, controller: str) -> str:
@@ -49,23 +29,17 @@ def run_train_agents(args: argparse.Namespace) -> int:
     sac_cfg = config_from_args(SACConfig, args, base=sac_base)
     env_cfg = config_from_args(EnvConfig, args, base=env_base)
     train_cfg = config_from_args(AgentTrainingConfig, args, base=train_base)
-    styles = args.style or list(STYLES)
-    lines = []
-    for style, controller in agents_to_train(styles, train_cfg.ego_drl_styles):
-        recorder = make_recorder(run, args, style, controller)
-        try:
-            metrics = train_style(run, style, controller, sac_cfg, env_cfg, train_cfg, resume=args.resume,
-                                  progress=not args.quiet, recorder=recorder)
-        finally:
-            if recorder is not None:
-                recorder.close()
-        run.write_table("training_metrics", all_metrics(run))
-        lines.append(final_line(metrics, style, controller))
-        print(lines[-1], flush=True)
-    run.record_step(
-        "train-agents", config={"profile": args.profile, "sac": sac_cfg, "env": env_cfg, "training": train_cfg},
-        counts={"agents": len(lines)}, outputs=["training_metrics.parquet", "agents/"],
-    )
+
+    def recorder_for(style: str, controller: str):
+        if not (args.record or args.connect):
+            return None
+        from aa_viz.recording import training_recorder
+
+        return training_recorder(run, style, controller, record=args.record, connect=args.connect)
+
+    train_agents(run, args.style or list(STYLES), sac_cfg, env_cfg, train_cfg, profile=args.profile,
+                 resume=args.resume, progress=not args.quiet, recorder_for=recorder_for,
+                 on_done=lambda style, controller, metrics: print(final_line(metrics, style, controller), flush=True))
     print(f"wrote {run.table_path('training_metrics')} and {run.path / 'agents'}/<style>/<controller>/")
     return 0
 

@@ -10,7 +10,8 @@ import polars as pl
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import STYLES, CalibrationConfig, RegressorConfig, regressor_preset
 from aa_viz.errors import OptionError
-from aa_viz.evaluate import evaluate_predictors
+from aa_viz.evaluate_agents import evaluate_run
+from aa_viz.evaluate_agents import summary as agents_summary
 from aa_viz.predictors import FIT_FILES, fit_baselines, train_regressors
 from aa_viz.runs import Run
 
@@ -30,8 +31,6 @@ def run_fit(args: argparse.Namespace) -> int:
     for (kind, style), cal in fits.items():
         unit = "m/s^2 MAE" if cal.objective == "open_loop" else "m gap RMSE"
         print(f"{FIT_FILES[kind]:<8}{style:<13}loss {cal.loss:.4f} {unit} on {cal.n:,} ({cal.seconds:.1f} s): {cal.params}")
-    run.record_step("fit", cfg, counts={f"{k}_{s}": c.loss for (k, s), c in fits.items()},
-                    outputs=[f"models/{FIT_FILES[k]}_{s}.json" for k, s in fits])
     return 0
 
 
@@ -46,9 +45,6 @@ def run_train(args: argparse.Namespace) -> int:
         m = model.meta
         print(f"dnn {style:<13}epochs {m['epochs']:>3}  val MAE {m['val_mae']:.4f}  test MAE {m['test_mae']:.4f} m/s^2"
               f"  (split by {model.cfg.split_by}; rows {m['rows']})")
-    run.record_step("train-regressors", configs, inputs=[run.table_path("tags")],
-                    counts={s: m.meta for s, (m, _) in trained.items()},
-                    outputs=["splits.parquet", *[f"models/dnn_{s}.safetensors" for s in trained]])
     return 0
 
 
@@ -67,19 +63,12 @@ def format_tables(tables: dict[str, pl.DataFrame]) -> str:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    run = Run.open(args.run)
-    tables = evaluate_predictors(run, _styles(args.styles), progress=not args.quiet)
+    tables = evaluate_run(Run.open(args.run), _styles(args.styles), progress=not args.quiet)
     print(format_tables(tables))
-    if (run.path / "agents").is_dir():  # the RL agents' evaluation, only when agents were trained
-        from aa_viz.evaluate_agents import evaluate_agents, summary
-
-        agents = evaluate_agents(run)
+    if "eval_agents" in tables:
         with pl.Config(tbl_rows=-1, tbl_cols=-1, tbl_width_chars=200, float_precision=4, tbl_hide_dataframe_shape=True):
             print("Agents on test traces (paper_rmse = the paper's RMSE to the regressor), m/s^2:")
-            print(summary(agents))
-        tables["eval_agents"] = agents
-    run.record_step("evaluate", {"styles": args.styles}, counts={k: v.height for k, v in tables.items()},
-                    outputs=[f"{name}.parquet" for name in tables])
+            print(agents_summary(tables["eval_agents"]))
     return 0
 
 

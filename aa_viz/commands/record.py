@@ -8,39 +8,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-import polars as pl
-
-from aa_viz import explore
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.errors import OptionError
-from aa_viz.recording import RecordingConfig, choose_traces, record_rollouts, record_scene
+from aa_viz.recording import RecordingConfig, choose_traces, record_run, record_scene, trace_lengths
 from aa_viz.runs import Run, default_run_name
 from aa_viz.scene import Scene, SceneConfig, scene_from_rollouts, scene_from_tracks
 from data_adapters import highd
 
 
-def _attribution(run: Run) -> str | None:
-    return explore.attribution(run.last_step("ingest") or {})
-
-
-def _lengths(run: Run, needed_by: str) -> pl.DataFrame:
-    return (run.scan("following", needed_by).group_by("trace_id")
-            .agg(pl.col("ego_length", "lead_length").first()).collect())
-
-
 def run_record(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
-    config = config_from_args(RecordingConfig, args)
-    scene_config = config_from_args(SceneConfig, args, prefix="scene")
-    rollouts = run.read("rollouts", "aa-viz record")
-    traces = choose_traces(rollouts, args.traces, config.max_traces)
-    out = Path(args.out) if args.out else run.subdir("recordings") / "rollouts.rrd"
-    styles = run.read("trace_styles") if run.has("trace_styles") else None
-    record_rollouts(rollouts, _lengths(run, "aa-viz record"), traces, out, key=str(run.path.resolve()),
-                    trace_styles=styles, attribution=_attribution(run), config=config,
-                    scene_config=scene_config)
-    run.record_step("record", config=config, counts={"traces": len(traces)}, outputs=[str(out)],
-                    extra={"traces": traces})
+    out, traces = record_run(run, args.traces, Path(args.out) if args.out else None,
+                             config_from_args(RecordingConfig, args), config_from_args(SceneConfig, args, prefix="scene"))
     print(f"aa-viz record: {len(traces)} traces -> {out}  (open with: rerun {out})", file=sys.stderr)
     return 0
 
@@ -60,7 +39,7 @@ def dataset_scene(args: argparse.Namespace) -> tuple[Scene, Run]:
     run = Run.open(args.run)
     tags = run.scan("tags") if run.has("tags") else None
     return scene_from_tracks(run.scan("tracks", "aa-viz record-scene"), tags, args.recording, args.start,
-                             args.duration, config, _attribution(run)), run
+                             args.duration, config, run.attribution()), run
 
 
 def run_record_scene(args: argparse.Namespace) -> int:
@@ -84,7 +63,7 @@ def run_replay(args: argparse.Namespace) -> int:
         run = Run.open(args.run)
         rollouts = run.read("rollouts", "aa-viz replay")
         trace = choose_traces(rollouts, [args.trace] if args.trace else None, 1)[0]
-        scene = scene_from_rollouts(rollouts, _lengths(run, "aa-viz replay"), trace,
+        scene = scene_from_rollouts(rollouts, trace_lengths(run, "aa-viz replay"), trace,
                                     config_from_args(SceneConfig, args, prefix="scene"))
     else:
         raise OptionError("RUN", "is missing", "give a run folder (rollouts), or --recording for a dataset window")
