@@ -228,7 +228,9 @@ class SACConfig:
     (Roy et al. 2021 use gradient ascent on the logit; the step size is our choice)."""
     matmul_dtype: Literal["float32", "bfloat16"] = "float32"
     """precision of the networks' matmuls in an update (autocast; weights, losses and Adam stay
-    float32). "bfloat16" uses the CPU's AMX/AVX-512 BF16 units. Not in the paper; our choice."""
+    float32). "bfloat16" uses the CPU's AMX/AVX-512 BF16 units; at Table III's batch of 128 it measured
+    slower than float32 (oneDNN's fixed cost per small bf16 matmul and the casts outweigh the AMX
+    saving; benchmarks/bench_sac.py), hence float32. Not in the paper; our choice."""
 
 
 @dataclass(frozen=True)
@@ -249,6 +251,9 @@ class AgentTrainingConfig:
     """seed of torch's generator (environment traces, exploration, mini-batches)."""
     ego_drl_styles: tuple[str, ...] = STYLES
     """styles that also get the unconstrained Ego_DRL baseline (lambda = 0; Sec. IV-D)."""
+    torch_threads: int = 1
+    """torch intra-op threads while training. Our choice: at the paper's small network sizes one thread
+    per agent is fastest (a second thread waits more than it helps, benchmarks/bench_sac.py)."""
 
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;

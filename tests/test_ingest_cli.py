@@ -185,3 +185,15 @@ def test_highd_keeps_whole_traces_by_default(data, tmp_path):
     assert ingest(data, tmp_path / "run") == 0
     step = json.loads((tmp_path / "run" / "manifest.json").read_text())["steps"][-1]
     assert step["config"]["following"]["max_duration_s"] is None
+
+
+def test_window_default_per_source_and_explicit_values_win():
+    from aa_viz.config import FollowingConfig
+    from aa_viz.ingest import source_following
+
+    unset = FollowingConfig()
+    assert source_following("openacc", unset).max_duration_s == 20.0
+    assert source_following("sample", unset).max_duration_s == 20.0
+    assert source_following("highd", unset).max_duration_s is None
+    assert source_following("pairs", unset).max_duration_s is None
+    assert source_following("openacc", FollowingConfig(max_duration_s=35.0)).max_duration_s == 35.0

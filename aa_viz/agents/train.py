@@ -212,6 +212,7 @@ def train_agent(
 
     `resume` continues from folder's checkpoint when there is one (else starts afresh)."""
     folder.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(train_cfg.torch_threads)
     trainer = Trainer(train, val, regressor, folder, sac_cfg, env_cfg, train_cfg, constrained)
     if resume and (folder / f"{CHECKPOINT}.json").is_file():
         trainer.restore()
