@@ -332,11 +332,13 @@ def read_tracks(path: str | Path, recordings: list[str] | None = None) -> pl.Laz
     """TRACKS (plus src_dhw, src_thw, src_ttc and direction) of the chosen recordings (None: all).
 
     recording_id is the file prefix ("01"); t = (frame - 1) / frameRate [s]. The CSVs are parsed
-    once, here, with explicit dtypes (only the used columns), and checked in one aggregate pass:
+    once, here, with explicit dtypes (only the used columns), and checked with a few aggregates
+and one row per vehicle:
     missing companion files, missing or misspelt columns, wrong dtypes, empty values, NaN/inf,
     duplicate (id, frame), frames going backwards, ids without meta. Each raises a typed
     InputError naming the file, column and line. The returned LazyFrame plans the conversion
-    over that validated in-memory table, so nothing is parsed twice."""
+    over that validated in-memory table, so nothing is parsed twice and a caller that selects
+    a few columns computes only those."""
     recs = select_recordings(path, recordings)
     files = [recording_files(path, rec)["tracks"] for rec in recs]
     index = pl.DataFrame({"recording_id": recs, "recording_index": range(len(recs))},

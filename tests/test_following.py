@@ -267,3 +267,4 @@ def test_recordings_in_batches_give_the_same_traces_and_counts(fixture_result, m
     batched = extract_batches(ingest_module.read_highd_batches(FIXTURE), SHORT)
     assert batched.following.equals(fixture_result.following)
     assert batched.counts.equals(fixture_result.counts)
+
