@@ -39,6 +39,10 @@ CONTROLLER_LABELS = {
     "gipps": "Gipps", "cdrl": "C-DRL", "ego_drl": "Ego_DRL",
 }
 
+METRIC_LABELS = {
+    "headway_rmse": "headway RMSE [s]", "spacing_rmse": "spacing RMSE [m]", "speed_rmse": "speed RMSE [m/s]",
+}
+
 
 @contextlib.contextmanager
 def style() -> Iterator[None]:
@@ -166,7 +170,9 @@ def training_curves(evals: pl.DataFrame) -> Figure:
 
 def inference(rollouts: pl.DataFrame, style_name: str, trace_id: str, omega: float = 1.0) -> Figure:
     """Figs. aggDriver / nrmlDriver / consDriver: headway, acceleration (agent vs regressor vs human)
-    and the human-similarity reward of the C-DRL agent on one held-out trace; Ego_DRL where present."""
+    and the human-similarity reward of the C-DRL agent on one held-out trace; Ego_DRL where present.
+    The regressor's series is its own closed-loop drive of the trace (controller "dnn"); r_h already
+    scores the agent against the regressor's prediction at the agent's own state."""
     controllers = [c for c in ("human", "dnn", "cdrl", "ego_drl")
                    if rollouts.filter((pl.col("trace_id") == trace_id) & (pl.col("controller") == c)).height]
     with style():
@@ -176,7 +182,7 @@ def inference(rollouts: pl.DataFrame, style_name: str, trace_id: str, omega: flo
         axes[0].set_ylabel("headway [s]")
         _series(axes[1], rollouts, trace_id, "ego_a", controllers)
         axes[1].set_ylabel("acceleration [m/s²]")
-        _series(axes[2], rollouts, trace_id, "reward_human", [c for c in controllers if c != "human"])
+        _series(axes[2], rollouts, trace_id, "reward_human", [c for c in controllers if c in ("cdrl", "ego_drl")])
         axes[2].set_ylabel("human-similarity reward r_h")
         for ax in axes:
             ax.set_xlabel("time [s]")
@@ -204,7 +210,7 @@ def cross_style_matrix(cross: pl.DataFrame, value: str = "headway_rmse") -> Figu
         ax.set_xlabel("traces of style")
         ax.set_ylabel("regressor of style")
         ax.grid(False)
-        fig.colorbar(im, ax=ax, label=value.replace("_", " "))
+        fig.colorbar(im, ax=ax, label=METRIC_LABELS.get(value, value.replace("_", " ")))
     return fig
 
 
