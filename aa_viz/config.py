@@ -263,7 +263,7 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "quick": (
         SACConfig(buffer_size=200_000, random_episodes=40, lambda_lr=0.1),
         EnvConfig(limit_start_episode=40, limit_ramp_episodes=100, episode_steps=250),
-        AgentTrainingConfig(episodes=300, eval_every=100, checkpoint_every=100,
+        AgentTrainingConfig(episodes=600, eval_every=100, checkpoint_every=100,
                             ego_drl_styles=("aggressive",)),
     ),
 }

@@ -148,4 +148,4 @@ def test_agent_episode_cap_scales_the_quick_profile():
     assert (sac.random_episodes, env.limit_start_episode, env.limit_ramp_episodes) == (8, 8, 4)
     assert (train.episodes, train.n_envs, train.eval_every, train.checkpoint_every, train.seed) == (16, 4, 8, 16, 3)
     sac, env, train = agent_configs(PipelineConfig())
-    assert (sac.random_episodes, train.episodes, train.n_envs, train.eval_every) == (40, 300, 16, 100)
+    assert (sac.random_episodes, train.episodes, train.n_envs, train.eval_every) == (40, 600, 16, 100)
