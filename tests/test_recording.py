@@ -4,7 +4,6 @@ row counts and values equal to the rollout tables, blueprint, stable ids, `rerun
 from __future__ import annotations
 
 import argparse
-import socket
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from aa_viz.errors import OptionError, RunError
 from aa_viz.recording import SERIES, TrainingRecorder, choose_traces, record_rollouts, trace_events
 from aa_viz.rerun_io import APPLICATION_ID, recording_id
 from aa_viz.runs import Run
+from apps.browser import free_port
 from data_adapters.errors import EmptySelectionError, MissingColumnError
 from data_adapters.schema import FOLLOWING
 
@@ -195,15 +195,9 @@ def test_training_recorder_writes_curves_on_the_episode_timeline(tmp_path):
     verify(path)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_training_recorder_streams_to_a_viewer_and_the_file_at_once(tmp_path):
     proxy = rr.RecordingStream("aa-viz-test-proxy")
-    url = proxy.serve_grpc(grpc_port=_free_port())
+    url = proxy.serve_grpc(grpc_port=free_port())
     recorder = TrainingRecorder(tmp_path / "t.rrd", url)
     recorder.log_episode(3, {"return": 1.5})
     recorder.close()
@@ -212,7 +206,7 @@ def test_training_recorder_streams_to_a_viewer_and_the_file_at_once(tmp_path):
 
 
 def test_an_unreachable_viewer_warns_and_the_file_is_still_written(tmp_path):
-    recorder = TrainingRecorder(tmp_path / "t.rrd", f"rerun+http://127.0.0.1:{_free_port()}/proxy")
+    recorder = TrainingRecorder(tmp_path / "t.rrd", f"rerun+http://127.0.0.1:{free_port()}/proxy")
     recorder.log_episode(0, {"return": 2.0})
     with pytest.warns(RuntimeWarning, match="not streamed"):
         recorder.close()

@@ -12,12 +12,10 @@ import pytest
 import recording_tables as tables
 
 from aa_viz.scene import scene_from_rollouts, scene_from_tracks
+from apps.browser import CHROMIUM_ARGS
 from apps.replay import HOST, Replay
 
-CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-    "--disable-component-update", "--no-first-run", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-]
+CHROMIUM_FLAGS = [*CHROMIUM_ARGS, "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 
 
 def port_is_open(port: int) -> bool:
