@@ -176,6 +176,10 @@ class EnvConfig:
     """[m/s^2 per step] limit on the change between consecutive actions (Sec. III-C, Salles et al. 2022)."""
     omega: float = 1.0
     """[s] safety headway: cost psi = 1 when headway < omega (Eq. 6, Sec. IV-D)."""
+    cost_margin: float = 0.0
+    """[s] constraint tightening: the agent's cost psi (cost critic, state entry, multiplier) counts
+    headways below omega + cost_margin, while violations are reported against omega. 0 is the paper;
+    a few hundredths of a second keep a trained agent's brief dips (to 0.99 s, say) above omega. Our choice."""
     headway_cap: float = 10.0
     """[s] the headway the agent observes (and the regressor receives) is capped here, so a nearly
     stopped ego (headway = gap / 0.1 m/s) does not feed huge inputs. Our choice."""
@@ -213,7 +217,16 @@ class SACConfig:
     update_every: int = 5
     """environment transitions between gradient updates (Table III)."""
     cost_threshold: float = 0.1
-    """constraint threshold b on the violation rate (Table III, Eq. 8)."""
+    """constraint threshold b on the measured violation rate (Table III, Eq. 4), see violation_measure."""
+    violation_measure: Literal["episode", "step"] = "episode"
+    """what the multiplier's dual ascent measures per finished training episode, compared with b:
+    "episode" is 1 when the episode had an avoidable violation (a step below omega after the headway
+    had been at or above omega, or a collision), else 0, so lambda settles where at most a share b of
+    episodes violate (a chance constraint, close to Eq. 4's bound on the expected cumulative cost);
+    "step" is the share of the episode's steps with an avoidable violation (lets an agent violate up to
+    b of the time). Steps before a too-close trace first recovers are excluded from both: they are
+    not the agent's doing, and would hold lambda at 1 for aggressive traces. They still cost 1 in the
+    cost critic, so the agent learns to recover fast. Our reading; the paper does not say."""
     tau: float = 0.005
     """[-] soft target-network update rate (SAC defaults, Haarnoja et al. 2018; Ha et al. 2020)."""
     initial_alpha: float = 1.0
@@ -224,7 +237,7 @@ class SACConfig:
     """[-] initial normalised Lagrange multiplier lambda = sigmoid(logit) in (0, 1) (Roy et al. 2021
     start from an even weighting). Ego_DRL fixes lambda at 0 instead."""
     lambda_lr: float = 0.05
-    """[-] dual-ascent step on the multiplier logit per finished episode, times (violation rate - b)
+    """[-] dual-ascent step on the multiplier logit per finished episode, times (measured violation - b)
     (Roy et al. 2021 use gradient ascent on the logit; the step size is our choice)."""
     matmul_dtype: Literal["float32", "bfloat16"] = "float32"
     """precision of the networks' matmuls in an update (autocast; weights, losses and Adam stay
@@ -254,6 +267,10 @@ class AgentTrainingConfig:
     torch_threads: int = 1
     """torch intra-op threads while training. Our choice: at the paper's small network sizes one thread
     per agent is fastest (a second thread waits more than it helps, benchmarks/bench_sac.py)."""
+    workers: int = 0
+    """[processes] agents trained side by side, each in its own process with torch_threads threads;
+    0 = one per CPU core (at most one per agent), 1 = one after the other in this process. Results do
+    not depend on it (each agent seeds itself). Our choice."""
 
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
@@ -262,7 +279,7 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
     "quick": (
         SACConfig(buffer_size=200_000, random_episodes=40, lambda_lr=0.1),
-        EnvConfig(limit_start_episode=40, limit_ramp_episodes=100, episode_steps=250),
+        EnvConfig(limit_start_episode=40, limit_ramp_episodes=100, episode_steps=250, cost_margin=0.05),
         AgentTrainingConfig(episodes=600, eval_every=100, checkpoint_every=100,
                             ego_drl_styles=("aggressive",)),
     ),

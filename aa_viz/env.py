@@ -25,6 +25,11 @@ OBS_SCALE = (2.0, 2.0, 20.0, 3.0, 2.0, 1.0)
 """Typical magnitude of each state entry (same order as OBS_NAMES); the networks divide by it."""
 
 
+def agent_reward_config(cfg: EnvConfig) -> RewardConfig:
+    """The reward and cost parameters an agent trains and acts with: the cost threshold omega + cost_margin."""
+    return RewardConfig(omega=cfg.omega + cfg.cost_margin)
+
+
 def delta_a_limit(cfg: EnvConfig, episodes_done: int) -> float:
     """[m/s^2 per step] the curriculum's action-change limit after `episodes_done` training episodes.
 
@@ -60,7 +65,11 @@ class BatchedCarFollowingEnv:
     window (EnvConfig.episode_steps; truncated) or at a collision, gap <= 0 (terminated, cost 1);
     done slots stay frozen (`active` False) until `reset`.
     Reward r = r_h + r_c (Eq. 9-11) with a_pred from `regressor` at the ego's simulated state; the
-    cost of a step is psi of the state it leads to (headway < omega, Eq. 6)."""
+    cost of a step is psi of the state it leads to (headway < omega + cost_margin, Eq. 6; the margin is
+    0 in the paper), info["violation"] whether that state is below omega itself (or a collision). A cost
+    or violation is *avoidable* (info["avoidable_cost"], info["avoidable_violation"]) once the episode
+    has been at or above its threshold: a trace that starts too close must first recover, and the
+    steps until then are costs the agent can shorten but not avoid. A collision always counts."""
 
     def __init__(
         self,
@@ -72,7 +81,7 @@ class BatchedCarFollowingEnv:
     ) -> None:
         self.traces, self.regressor, self.n, self.cfg = traces, regressor.eval(), n_envs, cfg
         self.leader = leader_features(traces, slice(None))  # lags missing at a trace's start filled
-        self.reward_cfg = reward_cfg or RewardConfig(omega=cfg.omega)
+        self.reward_cfg = reward_cfg or agent_reward_config(cfg)
         self.limit = cfg.max_delta_a
         zeros = torch.zeros(n_envs, dtype=torch.float64)
         self.trace = torch.zeros(n_envs, dtype=torch.long)
@@ -80,11 +89,13 @@ class BatchedCarFollowingEnv:
         self.end = torch.zeros(n_envs, dtype=torch.long)
         self.ego_x, self.ego_v, self.prev_a, self.psi = zeros.clone(), zeros.clone(), zeros.clone(), zeros.clone()
         self.done = torch.ones(n_envs, dtype=torch.bool)
+        self.recovered = torch.zeros(n_envs, dtype=torch.bool)  # headway >= omega + margin reached
+        self.reached_omega = torch.zeros(n_envs, dtype=torch.bool)  # headway >= omega reached
 
     # --- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The slots' state (for exact resume of training)."""
-        names = ("trace", "k", "end", "ego_x", "ego_v", "prev_a", "psi", "done")
+        names = ("trace", "k", "end", "ego_x", "ego_v", "prev_a", "psi", "done", "recovered", "reached_omega")
         return {name: getattr(self, name).clone() for name in names} | {"limit": torch.tensor(self.limit)}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
@@ -131,6 +142,8 @@ class BatchedCarFollowingEnv:
         self.prev_a[which] = self.traces["ego_a"][traces, start]
         _, theta = self._headway(self.k, self.ego_x, self.ego_v)
         self.psi[which] = cost(theta, self.reward_cfg)[which]
+        self.recovered[which] = self.psi[which] == 0.0
+        self.reached_omega[which] = (theta >= self.cfg.omega)[which]
         self.done[which] = False
         return self.observe()
 
@@ -166,12 +179,18 @@ class BatchedCarFollowingEnv:
 
         self.ego_x, self.ego_v, self.prev_a = keep(x, self.ego_x), keep(v, self.ego_v), keep(a, self.prev_a)
         self.k, self.psi = keep(k, self.k), keep(c, self.psi)
+        violation = torch.where(collided, 1.0, (theta < cfg.omega).to(torch.float64))
+        avoidable = torch.where(self.recovered | collided, c, 0.0)
+        avoidable_violation = torch.where(self.reached_omega | collided, violation, 0.0)
+        self.recovered = self.recovered | (active & (c == 0.0))
+        self.reached_omega = self.reached_omega | (active & (violation == 0.0))
         terminated = collided & active
         truncated = (k >= last) & active & ~collided
         self.done = self.done | terminated | truncated
         zero = torch.zeros_like(a)
         info = {"accel": a, "a_pred": a_pred, "reward_human": r_h, "reward_comfort": r_c, "jerk": jerk,
-                "gap": g, "headway": theta}
+                "gap": g, "headway": theta, "avoidable_cost": avoidable,
+                "violation": violation, "avoidable_violation": avoidable_violation}
         return StepResult(
             obs=self.observe(), reward=torch.where(active, r_h + r_c, zero), cost=torch.where(active, c, zero),
             terminated=terminated, truncated=truncated, active=active,

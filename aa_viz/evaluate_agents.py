@@ -15,6 +15,7 @@ from aa_viz.agents.style_data import load_regressor, style_batches
 from aa_viz.agents.train import BEST, CONTROLLERS, agent_folder
 from aa_viz.closed_loop import Controller
 from aa_viz.config import STYLES, EnvConfig, SACConfig
+from aa_viz.env import agent_reward_config
 from aa_viz.evaluate import evaluate_predictors
 from aa_viz.models.regressor import FEATURES
 from aa_viz.rewards import cost
@@ -48,11 +49,13 @@ def load_agent(run: Run, style: str, controller: str) -> tuple[SACLagrangian, fl
 
 def agent_controller(agent: SACLagrangian, env: EnvConfig) -> Controller:
     """The agent's greedy policy as a closed-loop controller: the Eq. 7 state from the rollout's state,
-    the action limited to prev_action +- max_delta_a as in the environment."""
+    the action limited to prev_action +- max_delta_a as in the environment (headway capped, psi at the
+    agent's own threshold omega + cost_margin, as in training)."""
+    reward_cfg = agent_reward_config(env)
 
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
-        obs = torch.stack([s["lead_a"], s["headway"], s["ego_v"], s["rel_v"], s["prev_action"],
-                           cost(s["headway"])], dim=-1)
+        obs = torch.stack([s["lead_a"], s["headway"].clamp(max=env.headway_cap), s["ego_v"], s["rel_v"],
+                           s["prev_action"], cost(s["headway"], reward_cfg)], dim=-1)
         prev = s["prev_action"]
         return agent.act(obs, deterministic=True).clamp(prev - env.max_delta_a, prev + env.max_delta_a)
 

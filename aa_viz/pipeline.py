@@ -4,6 +4,7 @@ train agents, evaluate, record and report into one run folder, each step timed a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import shutil
 import sys
 import time
@@ -169,7 +170,7 @@ def agent_configs(cfg: PipelineConfig) -> tuple:
 def step_train_agents(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
     sac, env, train = agent_configs(cfg)
     train_agents(run, list(STYLES), sac, env, train, profile=cfg.profile, resume=resume, progress=progress,
-                 recorder_for=lambda style, controller: training_recorder(run, style, controller))
+                 recorder_for=functools.partial(training_recorder, run))
     return ["training_metrics.parquet", "agents/", *_relative(run, "recordings/training_*.rrd")]
 
 

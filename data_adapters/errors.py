@@ -13,6 +13,9 @@ class InputError(Exception):
         self.fix = fix
         super().__init__(f"{where}: {problem}. Fix: {fix}")
 
+    def __reduce__(self):  # pickles with its three fields (errors cross process pools)
+        return type(self), (self.where, self.problem, self.fix)
+
 
 class MissingFileError(InputError):
     """A file or folder that is needed does not exist (or a companion file is missing)."""

@@ -75,8 +75,38 @@ def test_collision_ends_the_episode_with_cost_one():
             break
     assert bool(res.terminated[0]) and not bool(res.truncated[0])
     assert float(res.cost[0]) == 1.0 and float(res.info["gap"][0]) <= 0.0
+    assert float(res.info["avoidable_cost"][0]) == 1.0  # a collision always counts, recovered or not
     frozen = env.step(torch.tensor([4.0]))
     assert not bool(frozen.active[0]) and float(frozen.reward[0]) == 0.0
+
+
+def test_violations_count_as_avoidable_only_after_the_headway_recovered():
+    close = batch_traces(following(n_traces=1, steps=120, headway0=0.8))  # starts below omega = 1 s
+    env = BatchedCarFollowingEnv(close, HeadwaySeeker(), 1, EnvConfig(max_delta_a=8.0))
+    env.reset(traces=torch.tensor([0]))
+    costs, avoidable = [], []
+    for step in range(119):  # brake until the headway is back above omega, then close in again
+        res = env.step(torch.tensor([-3.0 if step < 25 else 3.0]))
+        costs.append(float(res.cost[0]))
+        avoidable.append(float(res.info["avoidable_cost"][0]))
+        assert float(res.info["violation"][0]) == costs[-1]  # no margin: the cost is the violation
+        if bool(res.terminated[0] | res.truncated[0]):
+            break
+    first_ok = costs.index(0.0)
+    assert first_ok > 0 and costs[first_ok:].count(1.0) > 0  # both kinds of violation happen
+    assert avoidable[:first_ok] == [0.0] * first_ok  # not the agent's doing: inherited from the data
+    assert avoidable[first_ok:] == costs[first_ok:]  # from recovery on, every violation counts
+
+
+def test_cost_margin_tightens_the_cost_but_not_the_reported_violation():
+    near = batch_traces(following(n_traces=1, steps=30, headway0=1.05))  # between omega and omega + margin
+    env = BatchedCarFollowingEnv(near, HeadwaySeeker(), 1, EnvConfig(cost_margin=0.1))
+    obs = env.reset(traces=torch.tensor([0]))
+    assert float(obs[0, 5]) == 1.0  # psi in the state is the agent's own (tightened) cost
+    res = env.step(torch.tensor([0.0]))
+    assert 1.0 < float(res.info["headway"][0]) < 1.1
+    assert float(res.cost[0]) == 1.0 and float(res.info["violation"][0]) == 0.0
+    assert float(res.info["avoidable_violation"][0]) == 0.0
 
 
 def test_unequal_lengths_end_at_each_trace_end(traces):

@@ -11,7 +11,7 @@ import torch
 from aa_viz.agents.buffer import ReplayBuffer
 from aa_viz.agents.checkpoint import load_state, save_state
 from aa_viz.agents.networks import Actor, CriticEnsemble
-from aa_viz.agents.sac import SACLagrangian
+from aa_viz.agents.sac import SACLagrangian, cost_target
 from aa_viz.config import SACConfig
 from aa_viz.errors import ModelFileError
 
@@ -116,3 +116,8 @@ def test_a_corrupt_checkpoint_names_the_file(tmp_path):
     (tmp_path / "ck.json").write_text("{not json")
     with pytest.raises(ModelFileError, match="ck"):
         load_state(tmp_path / "ck")
+
+
+def test_a_collision_costs_as_much_as_violating_forever():
+    y = cost_target(torch.tensor([1.0, 0.0, 1.0]), torch.tensor([5.0, 5.0, 5.0]), torch.tensor([1.0, 0.0, 0.0]), 0.99)
+    assert y.tolist() == pytest.approx([1.0 + 99.0, 0.99 * 5.0, 1.0 + 0.99 * 5.0])

@@ -59,7 +59,7 @@ def reference_update(agent: SACLagrangian, b: dict[str, torch.Tensor]) -> None:
         q_next = agent.targets(agent.critic_input(next_n, both.action[:n]))
         live = cfg.gamma * (1 - b["terminated"])
         y_r = b["reward"] + live * (torch.minimum(q_next[0], q_next[1]) - alpha * both.log_prob[:n])
-        y_c = b["cost"] + live * q_next[2]
+        y_c = b["cost"] + live * q_next[2] + cfg.gamma / (1 - cfg.gamma) * b["terminated"]
     q = agent.critics(agent.critic_input(obs_n, b["action"]))
     loss = ((q[0] - y_r) ** 2).mean() + ((q[1] - y_r) ** 2).mean() + ((q[2] - y_c) ** 2).mean()
     agent.critic_opt.zero_grad()

@@ -3,6 +3,7 @@ return up), resume is exact (in process and after killing the CLI), and inferenc
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -17,7 +18,7 @@ from agent_data import HeadwaySeeker, following
 
 from aa_viz.agents.checkpoint import load_state
 from aa_viz.agents.style_data import style_trace_ids
-from aa_viz.agents.train import train_agent
+from aa_viz.agents.train import measured_violations, selection_score, train_agent, train_agents
 from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
 from aa_viz.evaluate_agents import evaluate_agents
 from aa_viz.models.regressor import FEATURES, Regressor
@@ -45,6 +46,20 @@ def test_short_training_removes_violations_and_raises_the_return(tmp_path):
     assert evals["violation_rate"][-1] == 0.0
     assert evals["return"][-1] > evals["return"][0] + 10.0
     assert (tmp_path / "best.json").is_file() and (tmp_path / "training_metrics.parquet").is_file()
+
+
+def test_measured_violation_per_episode_or_per_step():
+    avoidable, steps = torch.tensor([0.0, 3.0, 1.0]), torch.tensor([100.0, 100.0, 50.0])
+    assert measured_violations(avoidable, steps, "episode").tolist() == [0.0, 1.0, 1.0]
+    assert measured_violations(avoidable, steps, "step").tolist() == pytest.approx([0.0, 0.03, 0.02])
+
+
+def test_best_model_is_safe_first_then_highest_return():
+    safe_low = {"return": 10.0, "avoidable_violations": 0}
+    safe_high = {"return": 50.0, "avoidable_violations": 0}
+    unsafe_high, unsafer = {"return": 180.0, "avoidable_violations": 2}, {"return": 190.0, "avoidable_violations": 9}
+    ranked = sorted([unsafer, safe_low, unsafe_high, safe_high], key=selection_score, reverse=True)
+    assert ranked == [safe_high, safe_low, unsafe_high, unsafer]
 
 
 def test_resume_in_process_is_exact(tmp_path):
@@ -123,6 +138,22 @@ def test_killed_cli_resumes_to_the_uninterrupted_result(trained_run, tmp_path):
     whole = pl.read_parquet(trained_run.path / "training_metrics.parquet")
     assert pl.read_parquet(run.path / "training_metrics.parquet").equals(whole)
     assert set(whole["controller"]) == {"cdrl"} and set(whole["style"]) == {"normal"}
+
+
+def test_agents_trained_side_by_side_equal_those_trained_in_turn(tmp_path):
+    sac = SACConfig(actor_hidden=(16, 32, 16), critic_hidden=(16, 16), random_episodes=4, batch_size=32)
+    cfg = AgentTrainingConfig(episodes=16, n_envs=4, eval_every=8, checkpoint_every=8, ego_drl_styles=("normal",))
+    runs = {workers: tiny_run(tmp_path / f"workers{workers}") for workers in (1, 2)}
+    for workers, run in runs.items():
+        done = []
+        train_agents(run, ["normal"], sac, TINY_ENV, dataclasses.replace(cfg, workers=workers), progress=False,
+                     on_done=lambda style, controller, metrics, done=done: done.append(controller))
+        assert sorted(done) == ["cdrl", "ego_drl"]
+    for controller in ("cdrl", "ego_drl"):
+        assert_same_agent(*(run.path / "agents" / "normal" / controller / "checkpoint" for run in runs.values()))
+    tables = [pl.read_parquet(run.path / "training_metrics.parquet").sort("controller", "kind", "episode")
+              for run in runs.values()]
+    assert tables[0].equals(tables[1])
 
 
 def test_evaluate_agents_writes_eval_and_rollout_rows(trained_run):

@@ -10,7 +10,7 @@ import torch
 
 class LagrangeMultiplier:
     """lambda = sigmoid(logit). `update(rates)` does dual ascent on the logit: logit += lr * sum(rate - b)
-    over the episodes' violation rates, so lambda rises while violations exceed b and falls otherwise.
+    over the episodes' measured violations, so lambda rises while violations exceed b and falls otherwise.
 
     `fixed=True` is the Ego_DRL baseline: lambda is 0 and never changes (no constraint)."""
 
@@ -25,10 +25,11 @@ class LagrangeMultiplier:
         """lambda as a 0-d float64 tensor (0 when fixed)."""
         return torch.zeros((), dtype=torch.float64) if self.fixed else torch.sigmoid(self.logit)
 
-    def update(self, violation_rates: torch.Tensor) -> None:
-        """One dual-ascent step per finished episode: `violation_rates` [E] are shares of steps with psi = 1."""
+    def update(self, violations: torch.Tensor) -> None:
+        """One dual-ascent step per finished episode: `violations` [E] are the episodes' measured
+        violations (SACConfig.violation_measure), compared with the threshold b."""
         if not self.fixed:
-            self.logit = self.logit + self.lr * (violation_rates.to(torch.float64) - self.threshold).sum()
+            self.logit = self.logit + self.lr * (violations.to(torch.float64) - self.threshold).sum()
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"logit": self.logit.clone(), "fixed": torch.tensor(self.fixed)}

@@ -20,18 +20,27 @@ def adam(params, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
+def cost_target(cost: torch.Tensor, q_next: torch.Tensor, terminated: torch.Tensor, gamma: float) -> torch.Tensor:
+    """y_c = c + gamma (1 - d) Q_c'(s', a') + gamma d / (1 - gamma): a terminal transition (a collision)
+    leads to an absorbing violation, cost 1 at every later step."""
+    return cost + gamma * (1.0 - terminated) * q_next + gamma / (1.0 - gamma) * terminated
+
+
 class SACLagrangian:
     """Actor, critics (+ targets), temperature and Lagrange multiplier, with the update of one mini-batch.
 
     Losses, with lambda the normalised multiplier and alpha the temperature:
       critics: (Q_r1,2(s, a) - y_r)^2 + (Q_c(s, a) - y_c)^2,
                y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')),
-               y_c = c + gamma (1 - d) Q_c'(s', a'),  a' ~ pi(.|s');
+               y_c = c + gamma (1 - d) Q_c'(s', a') + gamma d / (1 - gamma),  a' ~ pi(.|s');
       actor:   alpha log pi(a|s) - (1 - lambda) min Q_r1,2(s, a) + lambda Q_c(s, a),  a ~ pi(.|s);
       alpha:   -log alpha (log pi(a|s) + target_entropy)  (Haarnoja et al. 2018).
     The gradients of these losses are written out by hand (Actor.backward, CriticEnsemble.backward; a
     test checks them against autograd): at batch 128 an update is bound by per-op overhead, and this takes
     it from ~330 tensor ops (autograd) to ~210.
+    The only terminal transitions (d = 1) are collisions, and y_c treats one as an absorbing violation
+    (cost 1 every step after it, gamma / (1 - gamma) discounted): ended with cost 1 only, a crash costs
+    less than driving on below omega, and agents on traces that start too close learnt to crash.
     `constrained=False` is Ego_DRL: lambda fixed at 0."""
 
     def __init__(self, cfg: SACConfig = SACConfig(), env_cfg: EnvConfig = EnvConfig(), constrained: bool = True):
@@ -79,11 +88,12 @@ class SACLagrangian:
             # actor does not change in between, so this is CleanRL's two passes in one.
             both = self.actor.draw(torch.cat([next_n, obs_n]))
             pi = both.rows(slice(n, None))
-            # Targets: y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')), y_c = c + gamma (1 - d) Q_c'.
+            # Targets: y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')),
+            # y_c = c + gamma (1 - d) Q_c' + gamma d / (1 - gamma) (a collision: violation ever after).
             q_next = self.targets(self.critic_input(next_n, both.action[:n]))
             live = cfg.gamma * (1.0 - batch["terminated"])
             y_r = batch["reward"] + live * (torch.minimum(q_next[0], q_next[1]) - alpha * both.log_prob[:n])
-            y_c = batch["cost"] + live * q_next[2]
+            y_c = cost_target(batch["cost"], q_next[2], batch["terminated"], cfg.gamma)
             # Critic loss: sum over Q_r1, Q_r2 (on y_r) and Q_c (on y_c) of the mean squared TD error.
             q, inputs = self.critics.values(self.critic_input(obs_n, batch["action"]))
             td = q - torch.stack([y_r, y_r, y_c])

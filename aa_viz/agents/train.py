@@ -3,9 +3,17 @@ batched collection, updates every 5 transitions, evaluation every 100 episodes, 
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import math
+import multiprocessing
+import os
+import signal
+import sys
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+from typing import Any
 
 import polars as pl
 import torch
@@ -27,11 +35,13 @@ CHECKPOINT, BEST, METRICS = "checkpoint", "best", "training_metrics.parquet"
 METRIC_SCHEMA = {
     "kind": pl.String, "episode": pl.Int64, "return": pl.Float64, "violation_rate": pl.Float64,
     "lambda": pl.Float64, "alpha": pl.Float64, "delta_a_limit": pl.Float64, "min_headway": pl.Float64,
-    "rmse_to_regressor": pl.Float64,
+    "rmse_to_regressor": pl.Float64, "avoidable_violations": pl.Int64,
 }
 """training_metrics.parquet: one row per training episode (kind "train") or evaluation ("eval");
 return = sum of r_h + r_c over an episode, violation_rate = share of its steps with psi = 1,
-min_headway [s] and rmse_to_regressor [m/s^2] (agent vs regressor acceleration) for evaluations."""
+avoidable_violations = its steps below omega after the headway had been at or above omega (or a
+collision), min_headway [s] and rmse_to_regressor [m/s^2] (agent vs regressor acceleration) for
+evaluations (an evaluation's return is the mean over its traces, its counts the sums)."""
 
 
 @dataclasses.dataclass
@@ -55,17 +65,29 @@ def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[s
     error = (out["accel"] - out["a_pred"]).pow(2).where(mask, 0.0)
     return {
         "return": float(out["reward"].sum(dim=1).mean()),
-        "violation_rate": float(out["cost"].sum() / mask.sum()),
+        "violation_rate": float(out["violation"].sum() / mask.sum()),
         "min_headway": float(out["headway"].where(mask, math.inf).min()),
         "rmse_to_regressor": float((error.sum(dim=1) / steps).sqrt().mean()),
+        "avoidable_violations": int(out["avoidable_violation"].sum()),
     }
 
 
-def selection_score(metrics: dict[str, float], threshold: float) -> float:
-    """Best-model key: the evaluation return among models within the constraint (violation rate <= b);
-    a model beyond it ranks below all of those, by how far it is beyond."""
-    excess = max(0.0, metrics["violation_rate"] - threshold)
-    return metrics["return"] if excess == 0.0 else -1e6 * (1.0 + excess)
+def selection_score(metrics: dict[str, float]) -> float:
+    """Best-model key, safety first (Sec. IV-D: "after ensuring the safety constraint is met, the agent
+    tries to maximize the reward"): the evaluation return among models without avoidable violations
+    on the validation traces; a model with some ranks below all of those, by how many it has."""
+    count = metrics["avoidable_violations"]
+    return metrics["return"] if count == 0 else -1e6 * (1.0 + count)
+
+
+def measured_violations(avoidable: torch.Tensor, steps: torch.Tensor, measure: str) -> torch.Tensor:
+    """What the multiplier compares with b per finished episode (SACConfig.violation_measure), from
+    its avoidable violation steps and its length: 1/0 for "episode", their share for "step"."""
+    if measure == "episode":
+        return (avoidable > 0).to(torch.float64)
+    if measure == "step":
+        return avoidable / steps.clamp(min=1)
+    raise OptionError(f"--violation-measure {measure}", "is not a violation measure", "use episode or step")
 
 
 class Trainer:
@@ -85,6 +107,7 @@ class Trainer:
         self.obs = self.env.reset()
         zeros = torch.zeros(train_cfg.n_envs, dtype=torch.float64)
         self.ep_return, self.ep_cost, self.ep_len = zeros.clone(), zeros.clone(), zeros.clone()
+        self.ep_avoidable, self.ep_avoidable_cost = zeros.clone(), zeros.clone()
         self.rows: list[dict] = []
 
     # --- one batched environment step -------------------------------------------------------
@@ -101,7 +124,9 @@ class Trainer:
         self.buffer.add(obs=self.obs, action=action, reward=res.reward, cost=res.cost,
                         next_obs=res.obs, terminated=res.terminated.to(torch.float32))
         self.ep_return += res.reward
-        self.ep_cost += res.cost
+        self.ep_cost += res.info["violation"]  # below omega itself (what is reported)
+        self.ep_avoidable += res.info["avoidable_violation"]
+        self.ep_avoidable_cost += res.info["avoidable_cost"]  # below omega + margin (what lambda sees)
         self.ep_len += 1
         if learning:
             loop.update_credit += env.n / cfg.update_every
@@ -116,16 +141,17 @@ class Trainer:
 
     def finish_episodes(self, done: torch.Tensor, learning: bool) -> None:
         """Log the finished slots' episodes, step the multiplier on their violation rates, restart them."""
-        rates = self.ep_cost[done] / self.ep_len[done]
+        rates, avoidable = self.ep_cost[done] / self.ep_len[done], self.ep_avoidable[done]
         if learning:
-            self.agent.lagrange.update(rates)
+            measured = measured_violations(self.ep_avoidable_cost[done], self.ep_len[done], self.sac_cfg.violation_measure)
+            self.agent.lagrange.update(measured)
         lam, alpha = float(self.agent.lagrange.value), float(self.agent.log_alpha.detach().exp())
-        for ret, rate in zip(self.ep_return[done].tolist(), rates.tolist(), strict=True):
+        for ret, rate, count in zip(self.ep_return[done].tolist(), rates.tolist(), avoidable.tolist(), strict=True):
             self.loop.episodes += 1
             self.rows.append({"kind": "train", "episode": self.loop.episodes, "return": ret,
-                              "violation_rate": rate, "lambda": lam, "alpha": alpha,
-                              "delta_a_limit": self.env.limit, "min_headway": None, "rmse_to_regressor": None})
-        for acc in (self.ep_return, self.ep_cost, self.ep_len):
+                              "violation_rate": rate, "lambda": lam, "alpha": alpha, "delta_a_limit": self.env.limit,
+                              "min_headway": None, "rmse_to_regressor": None, "avoidable_violations": int(count)})
+        for acc in (self.ep_return, self.ep_cost, self.ep_len, self.ep_avoidable, self.ep_avoidable_cost):
             acc[done] = 0.0
         self.obs = self.env.reset(done)
 
@@ -135,7 +161,7 @@ class Trainer:
         lam = float(self.agent.lagrange.value)
         self.rows.append({"kind": "eval", "episode": self.loop.episodes, **metrics, "lambda": lam,
                           "alpha": float(self.agent.log_alpha.detach().exp()), "delta_a_limit": self.env_cfg.max_delta_a})
-        score = selection_score(metrics, self.sac_cfg.cost_threshold)
+        score = selection_score(metrics)
         if score > self.loop.best_score:
             self.loop.best_score = score
             save_state(self.folder / BEST, {
@@ -149,7 +175,8 @@ class Trainer:
         return {
             "agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(), "env": self.env.state_dict(),
             "loop": dataclasses.asdict(self.loop), "rng": torch.get_rng_state(), "obs": self.obs,
-            "ep_return": self.ep_return, "ep_cost": self.ep_cost, "ep_len": self.ep_len, "rows": self.rows,
+            "ep_return": self.ep_return, "ep_cost": self.ep_cost, "ep_len": self.ep_len,
+            "ep_avoidable": self.ep_avoidable, "ep_avoidable_cost": self.ep_avoidable_cost, "rows": self.rows,
         }
 
     def save_checkpoint(self) -> None:
@@ -166,6 +193,7 @@ class Trainer:
         torch.set_rng_state(state["rng"])
         self.obs, self.rows = state["obs"], state["rows"]
         self.ep_return, self.ep_cost, self.ep_len = state["ep_return"], state["ep_cost"], state["ep_len"]
+        self.ep_avoidable, self.ep_avoidable_cost = state["ep_avoidable"], state["ep_avoidable_cost"]
 
     def metrics(self) -> pl.DataFrame:
         return pl.DataFrame(self.rows, schema=METRIC_SCHEMA)
@@ -175,11 +203,12 @@ class Trainer:
             self.metrics().write_parquet(tmp)
 
     # --- the loop ------------------------------------------------------------------------------
-    def run(self, progress: bool = True, recorder=None, label: str = "") -> pl.DataFrame:
-        """Train until train_cfg.episodes episodes have finished; returns the metrics table."""
+    def run(self, progress: bool = True, recorder=None, label: str = "", position: int = 0) -> pl.DataFrame:
+        """Train until train_cfg.episodes episodes have finished; returns the metrics table.
+        `position` is the progress bar's line (agents trained side by side each get their own)."""
         total, cfg = self.train_cfg.episodes, self.train_cfg
         bar = tqdm(total=total, initial=min(self.loop.episodes, total), desc=label, disable=not progress,
-                   unit="ep", leave=False)
+                   unit="ep", leave=False, position=position)
         while self.loop.episodes < total:
             before = len(self.rows)
             self.collect_and_update()
@@ -206,7 +235,7 @@ def train_agent(
     train: TraceBatch, val: TraceBatch, regressor: nn.Module, folder: Path,
     sac_cfg: SACConfig = SACConfig(), env_cfg: EnvConfig = EnvConfig(),
     train_cfg: AgentTrainingConfig = AgentTrainingConfig(), constrained: bool = True, resume: bool = False,
-    progress: bool = True, recorder=None, label: str = "",
+    progress: bool = True, recorder=None, label: str = "", position: int = 0,
 ) -> pl.DataFrame:
     """Train one agent into `folder` (checkpoint.*, best.*, training_metrics.parquet); returns its metrics.
 
@@ -216,7 +245,7 @@ def train_agent(
     trainer = Trainer(train, val, regressor, folder, sac_cfg, env_cfg, train_cfg, constrained)
     if resume and (folder / f"{CHECKPOINT}.json").is_file():
         trainer.restore()
-    return trainer.run(progress, recorder, label)
+    return trainer.run(progress, recorder, label, position)
 
 
 CONTROLLERS = {"cdrl": True, "ego_drl": False}
@@ -231,7 +260,7 @@ def agent_folder(run: Run, style: str, controller: str) -> Path:
 def train_style(
     run: Run, style: str, controller: str = "cdrl", sac_cfg: SACConfig = SACConfig(),
     env_cfg: EnvConfig = EnvConfig(), train_cfg: AgentTrainingConfig = AgentTrainingConfig(),
-    resume: bool = False, progress: bool = True, recorder=None,
+    resume: bool = False, progress: bool = True, recorder=None, position: int = 0,
 ) -> pl.DataFrame:
     """Train the `controller` agent of `style` on the style's train traces of `run` (validation on its
     val traces) with the style's regressor; returns its metrics with style and controller columns."""
@@ -239,7 +268,7 @@ def train_style(
     metrics = train_agent(
         batches["train"], batches["val"], load_regressor(run, style), agent_folder(run, style, controller),
         sac_cfg, env_cfg, train_cfg, constrained=CONTROLLERS[controller], resume=resume,
-        progress=progress, recorder=recorder, label=f"{controller} {style}",
+        progress=progress, recorder=recorder, label=f"{controller} {style}", position=position,
     )
     return metrics.with_columns(style=pl.lit(style), controller=pl.lit(controller))
 
@@ -263,24 +292,68 @@ def agents_to_train(styles: list[str], ego_drl_styles: tuple[str, ...]) -> list[
     return [(s, "cdrl") for s in styles] + [(s, "ego_drl") for s in styles if s in ego_drl_styles]
 
 
+@dataclasses.dataclass(frozen=True)
+class AgentJob:
+    """One agent of `train_agents`, everything it needs (picklable: it may run in a worker process).
+    `recorder_for(style, controller)` may give a training recorder (module-level function or partial)."""
+
+    run: Run
+    style: str
+    controller: str
+    sac_cfg: SACConfig
+    env_cfg: EnvConfig
+    train_cfg: AgentTrainingConfig
+    resume: bool = False
+    progress: bool = True
+    recorder_for: Callable[[str, str], Any] | None = None
+    position: int = 0
+
+
+def train_job(job: AgentJob) -> tuple[str, str, pl.DataFrame]:
+    """Train one job's agent (its recorder closed after it); returns (style, controller, metrics)."""
+    recorder = job.recorder_for(job.style, job.controller) if job.recorder_for is not None else None
+    try:
+        metrics = train_style(job.run, job.style, job.controller, job.sac_cfg, job.env_cfg, job.train_cfg,
+                              resume=job.resume, progress=job.progress, recorder=recorder, position=job.position)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return job.style, job.controller, metrics
+
+
+def exit_with_parent() -> None:
+    """Worker initializer: on Linux the kernel ends the worker when the CLI that started it dies, so a
+    killed training leaves no orphans (their outputs are atomic; --resume continues them)."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+
+
+def finished_jobs(jobs: list[AgentJob], workers: int) -> Iterator[tuple[str, str, pl.DataFrame]]:
+    """Train `jobs`, `workers` at a time (one process each; in this process when 1), yielding each
+    (style, controller, metrics) as it finishes. Each agent seeds itself, so results do not depend on this."""
+    if workers <= 1:
+        yield from map(train_job, jobs)
+        return
+    context = multiprocessing.get_context("spawn")  # fresh interpreters: no forked torch thread pools
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=exit_with_parent) as pool:
+        for future in as_completed([pool.submit(train_job, job) for job in jobs]):
+            yield future.result()
+
+
 def train_agents(
     run: Run, styles: list[str], sac_cfg: SACConfig, env_cfg: EnvConfig, train_cfg: AgentTrainingConfig,
     profile: str = "", resume: bool = False, progress: bool = True, recorder_for=None, on_done=None,
 ) -> pl.DataFrame:
-    """Train every agent of `agents_to_train`, one after the other; after each, rewrite the run's
+    """Train every agent of `agents_to_train`, train_cfg.workers at a time; after each, rewrite the run's
     training_metrics.parquet (all agents so far); finally record the manifest step.
 
-    `recorder_for(style, controller)` may give a training recorder (closed after the agent);
-    `on_done(style, controller, metrics)` is called after each agent (e.g. to print a line)."""
+    `recorder_for(style, controller)` may give a training recorder (closed after the agent; picklable
+    when workers > 1); `on_done(style, controller, metrics)` is called after each agent (e.g. to print)."""
     agents = agents_to_train(styles, train_cfg.ego_drl_styles)
-    for style, controller in agents:
-        recorder = recorder_for(style, controller) if recorder_for is not None else None
-        try:
-            metrics = train_style(run, style, controller, sac_cfg, env_cfg, train_cfg, resume=resume,
-                                  progress=progress, recorder=recorder)
-        finally:
-            if recorder is not None:
-                recorder.close()
+    workers = min(train_cfg.workers or len(os.sched_getaffinity(0)), len(agents))
+    jobs = [AgentJob(run, style, controller, sac_cfg, env_cfg, train_cfg, resume, progress, recorder_for,
+                     position=i if workers > 1 else 0) for i, (style, controller) in enumerate(agents)]
+    for style, controller, metrics in finished_jobs(jobs, workers):
         run.write_table("training_metrics", all_metrics(run))
         if on_done is not None:
             on_done(style, controller, metrics)

@@ -4,6 +4,7 @@ Ego_DRL baseline, resumable, with training curves in training_metrics.parquet (p
 from __future__ import annotations
 
 import argparse
+import functools
 
 import polars as pl
 
@@ -30,13 +31,11 @@ def run_train_agents(args: argparse.Namespace) -> int:
     env_cfg = config_from_args(EnvConfig, args, base=env_base)
     train_cfg = config_from_args(AgentTrainingConfig, args, base=train_base)
 
-    def recorder_for(style: str, controller: str):
-        if not (args.record or args.connect):
-            return None
+    recorder_for = None
+    if args.record or args.connect:
         from aa_viz.recording import training_recorder
 
-        return training_recorder(run, style, controller, record=args.record, connect=args.connect)
-
+        recorder_for = functools.partial(training_recorder, run, record=args.record, connect=args.connect)
     train_agents(run, args.style or list(STYLES), sac_cfg, env_cfg, train_cfg, profile=args.profile,
                  resume=args.resume, progress=not args.quiet, recorder_for=recorder_for,
                  on_done=lambda style, controller, metrics: print(final_line(metrics, style, controller), flush=True))
