@@ -21,10 +21,28 @@ from aa_viz.runs import Run, step_attribution
 
 # Columns of `tags` the Styles page needs in memory (the rest is scanned per trace).
 VIEW_COLUMNS = (
-    "recording_id", "trace_id", "vehicle_class", "ego_v", "ego_a", "headway",
-    "is_aggressive", "is_normal", "is_conservative", "rule",
+    "recording_id",
+    "trace_id",
+    "vehicle_class",
+    "ego_v",
+    "ego_a",
+    "headway",
+    "is_aggressive",
+    "is_normal",
+    "is_conservative",
+    "rule",
 )
 TAG_FLAGS = {style: f"is_{style}" for style in STYLES}
+# The Styles page's per-style table: (column of StyleStats.summary, heading, format of a value).
+SUMMARY_TABLE = (
+    ("n_tags", "actions", "{:,}"),
+    ("share_of_rows", "of all", "{:.1%}"),
+    ("share_double_tagged", "double", "{:.1%}"),
+    ("share_braking", "braking", "{:.1%}"),
+    ("share_accelerating", "accel.", "{:.1%}"),
+    ("accel_mode", "a mode [m/s²]", "{:.2f}"),
+    ("headway_mode", "headway mode [s]", "{:.2f}"),
+)
 
 # The Traces page's panels: (panel title, series name, column of `tags`).
 TRACE_PANELS = (
@@ -135,12 +153,17 @@ def load_view(path: str | Path) -> pl.DataFrame:
     Ids, classes and labels are Categorical: at highD scale (millions of rows) that halves the
     load time and makes the filters and distinct values cheap."""
     run = open_run(path)
-    categorical = [pl.col(c).cast(pl.Categorical) for c in ("recording_id", "trace_id", "vehicle_class")]
+    categorical = [
+        pl.col(c).cast(pl.Categorical) for c in ("recording_id", "trace_id", "vehicle_class")
+    ]
     labels = run.scan("trace_styles").select(
-        pl.col("trace_id").cast(pl.Categorical), pl.col("label").fill_null("unlabelled").cast(pl.Categorical),
+        pl.col("trace_id").cast(pl.Categorical),
+        pl.col("label").fill_null("unlabelled").cast(pl.Categorical),
     )
     return (
-        run.scan("tags").select(VIEW_COLUMNS).with_columns(categorical)
+        run.scan("tags")
+        .select(VIEW_COLUMNS)
+        .with_columns(categorical)
         .join(labels, on="trace_id", how="left")
         .with_columns(pl.col("label").fill_null("unlabelled"))
         .collect()
@@ -149,13 +172,17 @@ def load_view(path: str | Path) -> pl.DataFrame:
 
 def filter_choices(view: pl.DataFrame) -> FilterChoices:
     """Distinct recordings, classes and labels, and the speed range, of a loaded view."""
+
     def distinct(name: str) -> tuple[str, ...]:
         return tuple(sorted(view.get_column(name).drop_nulls().unique().cast(pl.String).to_list()))
 
     speeds = view.select(lo=pl.col("ego_v").min(), hi=pl.col("ego_v").max()).row(0)
     return FilterChoices(
-        recordings=distinct("recording_id"), vehicle_classes=distinct("vehicle_class"),
-        labels=distinct("label"), speed_min=float(speeds[0] or 0.0), speed_max=float(speeds[1] or 0.0),
+        recordings=distinct("recording_id"),
+        vehicle_classes=distinct("vehicle_class"),
+        labels=distinct("label"),
+        speed_min=float(speeds[0] or 0.0),
+        speed_max=float(speeds[1] or 0.0),
     )
 
 
@@ -188,17 +215,38 @@ def style_view(view: pl.DataFrame, chosen: TagFilter, cfg: ExplorerConfig) -> St
     """Filter the loaded tags and summarise them per style with the configured bins."""
     kept = apply_filter(view, chosen).collect()
     stats = styles.style_statistics(
-        kept.lazy(), accel_bins=cfg.accel_bins(), headway_bins=cfg.headway_bins(),
+        kept.lazy(),
+        accel_bins=cfg.accel_bins(),
+        headway_bins=cfg.headway_bins(),
     )
-    return StyleView(n_rows=kept.height, n_traces=kept.get_column("trace_id").n_unique(), stats=stats)
+    return StyleView(
+        n_rows=kept.height, n_traces=kept.get_column("trace_id").n_unique(), stats=stats
+    )
+
+
+def summary_markdown(summary: pl.DataFrame) -> str:
+    """The per-style summary (one row per style) as a Markdown table with SUMMARY_TABLE's headings
+    and formats ("–" for a null); a static table, so the page loads no table widget for 3 rows."""
+    heads = ["style", *(head for _, head, _ in SUMMARY_TABLE)]
+    lines = ["| " + " | ".join(heads) + " |", "|:---|" + "---:|" * len(SUMMARY_TABLE)]
+    for row in summary.iter_rows(named=True):  # one per style
+        cells = [
+            "–" if row[column] is None else fmt.format(row[column])
+            for column, _, fmt in SUMMARY_TABLE
+        ]
+        lines.append(f"| {row['style']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 # --- the Traces page --------------------------------------------------------------------------
-def find_traces(path: str | Path, search: str = "", labels: tuple[str, ...] = (),
-                limit: int = 500) -> pl.DataFrame:
+def find_traces(
+    path: str | Path, search: str = "", labels: tuple[str, ...] = (), limit: int = 500
+) -> pl.DataFrame:
     """Rows of trace_styles whose trace_id contains `search` (case-insensitive), with a label in
     `labels` (all if empty; "unlabelled" matches null), sorted by trace_id, at most `limit`."""
-    frame = open_run(path).scan("trace_styles").with_columns(pl.col("label").fill_null("unlabelled"))
+    frame = (
+        open_run(path).scan("trace_styles").with_columns(pl.col("label").fill_null("unlabelled"))
+    )
     if search.strip():
         frame = frame.filter(
             pl.col("trace_id").str.to_lowercase().str.contains(search.strip().lower(), literal=True)
@@ -210,12 +258,11 @@ def find_traces(path: str | Path, search: str = "", labels: tuple[str, ...] = ()
 
 def trace_rows(path: str | Path, trace_id: str) -> pl.DataFrame:
     """One trace's rows of `tags`, ordered by step; RunError if the run has no such trace."""
-    rows = (
-        open_run(path).scan("tags").filter(pl.col("trace_id") == trace_id).sort("step").collect()
-    )
+    rows = open_run(path).scan("tags").filter(pl.col("trace_id") == trace_id).sort("step").collect()
     if rows.is_empty():
         raise RunError(
-            f"{Path(path) / 'tags.parquet'}: trace_id {trace_id!r}", "not found",
+            f"{Path(path) / 'tags.parquet'}: trace_id {trace_id!r}",
+            "not found",
             "pick a trace listed by the trace picker",
         )
     return rows
@@ -226,12 +273,17 @@ def trace_series(rows: pl.DataFrame, cfg: ExplorerConfig) -> pl.DataFrame:
     accelerations, thinned to at most cfg.max_trace_points samples per series."""
     every = max(1, -(-rows.height // cfg.max_trace_points))
     thin = rows.gather_every(every)
-    return pl.concat([
-        thin.select(
-            "t", panel=pl.lit(panel), series=pl.lit(series), value=pl.col(column).cast(pl.Float64),
-        )
-        for panel, series, column in TRACE_PANELS
-    ])
+    return pl.concat(
+        [
+            thin.select(
+                "t",
+                panel=pl.lit(panel),
+                series=pl.lit(series),
+                value=pl.col(column).cast(pl.Float64),
+            )
+            for panel, series, column in TRACE_PANELS
+        ]
+    )
 
 
 def tag_bands(rows: pl.DataFrame) -> pl.DataFrame:
@@ -239,12 +291,17 @@ def tag_bands(rows: pl.DataFrame) -> pl.DataFrame:
     last tagged sample's t plus one step, so a band covers its samples' intervals)."""
     dt = rows.get_column("t").diff().median() if rows.height > 1 else 0.0
     long = rows.select("t", *TAG_FLAGS.values()).unpivot(
-        index="t", variable_name="flag", value_name="tagged",
+        index="t",
+        variable_name="flag",
+        value_name="tagged",
     )
     return (
         long.with_columns(
             style=pl.col("flag").str.strip_prefix("is_"),
-            run=(pl.col("tagged") != pl.col("tagged").shift(1)).fill_null(True).cum_sum().over("flag"),
+            run=(pl.col("tagged") != pl.col("tagged").shift(1))
+            .fill_null(True)
+            .cum_sum()
+            .over("flag"),
         )
         .filter(pl.col("tagged"))
         .group_by("style", "run")
@@ -260,7 +317,9 @@ def table_rows(path: str | Path) -> pl.DataFrame:
     run = Run.open(path)
     names = sorted(p.stem for p in run.path.glob("*.parquet"))
     counts = [pl.scan_parquet(run.table_path(n)).select(pl.len()).collect().item() for n in names]
-    return pl.DataFrame({"table": names, "rows": counts}, schema={"table": pl.String, "rows": pl.Int64})
+    return pl.DataFrame(
+        {"table": names, "rows": counts}, schema={"table": pl.String, "rows": pl.Int64}
+    )
 
 
 def ingest_step(path: str | Path) -> dict[str, Any]:

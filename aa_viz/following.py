@@ -7,6 +7,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import numpy as np
 import polars as pl
 
 from aa_viz.config import FollowingConfig
@@ -18,8 +19,12 @@ from data_adapters.schema import FOLLOWING, PAIRS, PairData, conform, require_co
 # trace (or taken from the source sample at or before the grid point).
 MOVING = ("t", "ego_x", "ego_v", "ego_a", "lead_x", "lead_v", "lead_a", "gap")
 COUNT_SCHEMA = {
-    "filter": pl.String, "vehicles_removed": pl.Int64, "traces_removed": pl.Int64,
-    "rows_removed": pl.Int64, "vehicles_left": pl.Int64, "traces_left": pl.Int64,
+    "filter": pl.String,
+    "vehicles_removed": pl.Int64,
+    "traces_removed": pl.Int64,
+    "rows_removed": pl.Int64,
+    "vehicles_left": pl.Int64,
+    "traces_left": pl.Int64,
     "rows_left": pl.Int64,
 }
 # What to change when a filter leaves nothing.
@@ -58,66 +63,143 @@ def pairs_from_tracks(tracks: pl.LazyFrame) -> pl.LazyFrame:
     layout), the leader's row is found by arithmetic (first row + frame offset) and gathered;
     otherwise, by a hash join."""
     extra = [c for c in tracks.collect_schema().names() if c.startswith("src_")]
-    df = tracks.select("recording_id", "vehicle_id", "leader_id", "frame", "t", *LEAD, "lane_id",
-                       "vehicle_class", *extra).collect()  # only what pairs need is computed
+    df = (
+        tracks.select(
+            "recording_id",
+            "vehicle_id",
+            "leader_id",
+            "frame",
+            "t",
+            *LEAD,
+            "lane_id",
+            "vehicle_class",
+            *extra,
+        )
+        .collect()
+        .rechunk()
+    )  # only what pairs need is computed
     ego = df.select(
-        "recording_id", pl.col("vehicle_id").alias("follower_id"), "leader_id", "frame", "t",
-        *(pl.col(src).alias(dst) for dst, src in (("ego_x", "x"), ("ego_v", "v"), ("ego_a", "a"),
-                                                   ("ego_length", "length"))),
-        "lane_id", "vehicle_class", *extra,
+        "recording_id",
+        pl.col("vehicle_id").alias("follower_id"),
+        "leader_id",
+        "frame",
+        "t",
+        *(
+            pl.col(src).alias(dst)
+            for dst, src in (
+                ("ego_x", "x"),
+                ("ego_v", "v"),
+                ("ego_a", "a"),
+                ("ego_length", "length"),
+            )
+        ),
+        "lane_id",
+        "vehicle_class",
+        *extra,
     )
     lead = _lead_by_row(df)
     if lead is None:
-        lead = ego.select("recording_id", "leader_id", "frame").join(
-            df.select("recording_id", "frame", pl.col("vehicle_id").alias("leader_id"),
-                      *(pl.col(c).alias(f"lead_{c}") for c in LEAD)),
-            on=["recording_id", "leader_id", "frame"], how="left", maintain_order="left",
-        ).select(f"lead_{c}" for c in LEAD)
+        lead = (
+            ego.select("recording_id", "leader_id", "frame")
+            .join(
+                df.select(
+                    "recording_id",
+                    "frame",
+                    pl.col("vehicle_id").alias("leader_id"),
+                    *(pl.col(c).alias(f"lead_{c}") for c in LEAD),
+                ),
+                on=["recording_id", "leader_id", "frame"],
+                how="left",
+                maintain_order="left",
+            )
+            .select(f"lead_{c}" for c in LEAD)
+        )
     pairs = pl.concat([ego, lead], how="horizontal")
     gap = pl.col("lead_x") - pl.col("ego_x") - (pl.col("ego_length") + pl.col("lead_length")) / 2
-    return conform(pairs.lazy().with_columns(gap=gap), PAIRS)
+    return conform(pairs.with_columns(gap=gap).lazy(), PAIRS)
 
 
 LEAD = ("x", "v", "a", "length")  # the leader's TRACKS columns that PAIRS carries as lead_*
 
 
 RUN = 1 << 32  # key = recording run * RUN + vehicle id (ids below 2**32)
+ROW = np.uint32 if pl.get_index_type() == pl.UInt32 else np.uint64  # polars' row index type
 
 
-def _vehicle_key(df: pl.DataFrame, id_col: str) -> pl.DataFrame | None:
-    """Columns `key` (Int64: recording run * RUN + vehicle id) and `rec_run`, or None unless the rows come grouped by
-    recording, each vehicle's rows contiguous and ids ascending (highD's layout): then a
-    vehicle's rows are exactly one run of equal keys. Cheap adjacent-row tests only."""
-    rec_run = pl.col("recording_id").rle_id().cast(pl.Int64)
-    keys = df.select(key=rec_run * RUN + pl.col(id_col), rec_run=rec_run)
-    starts = df["recording_id"].filter(keys["rec_run"].diff().fill_null(1) != 0)
-    ok = df.select(ids=pl.col(id_col).min().ge(0) & pl.col(id_col).max().lt(RUN)).item() and \
-        keys.select((pl.col("key").diff() >= 0).all()).item()
-    if not (ok and starts.n_unique() == starts.len()):
+def _run_ids(new: pl.Series, first: int = 0) -> pl.Series:
+    """first, first, first + 1, ...: the index of the run of rows that each row belongs to, a run
+    starting at every True of `new` (whose first value must be True). The same as
+    new.cum_sum() - 1 + first, built by repeating each run's index (numpy): a few times faster."""
+    starts = new.arg_true().to_numpy()
+    if new.len() and (starts.size == 0 or starts[0] != 0):
+        raise ValueError("the first row must start a run")
+    lengths = np.diff(starts, append=new.len())
+    return pl.Series(np.repeat(np.arange(first, first + starts.size, dtype=np.int64), lengths))
+
+
+def _vehicle_starts(df: pl.DataFrame, id_col: str) -> tuple[pl.Series, pl.DataFrame] | None:
+    """Flags of each vehicle's first row, and those rows as `row` and `key` (recording run * RUN
+    + id); None unless the rows come grouped by recording with ids ascending in each (highD's
+    layout), when a vehicle's rows are exactly one run. One adjacent-row pass over the rows;
+    the checks run on the first rows only."""
+    rec, ids = pl.col("recording_id"), pl.col(id_col)
+    new = df.select(rec.ne_missing(rec.shift(1)) | ids.ne_missing(ids.shift(1))).to_series()
+    rows = new.arg_true().cast(pl.Int64)
+    first = df.select(rec, ids.alias("id"))[rows].with_columns(
+        row=rows, rec_new=rec.ne_missing(rec.shift(1))
+    )
+    ok = first.select(
+        (pl.col("id").min() >= 0)
+        & (pl.col("id").max() < RUN)
+        & (pl.col("rec_new") | (pl.col("id").diff() > 0)).all()
+    ).item()
+    recordings = first.filter("rec_new")["recording_id"]
+    if not (ok and recordings.n_unique() == recordings.len()):
         return None
-    return keys
+    return new, first.select(
+        "row", key=(pl.col("rec_new").cum_sum().cast(pl.Int64) - 1) * RUN + pl.col("id")
+    )
 
 
 def _lead_by_row(df: pl.DataFrame) -> pl.DataFrame | None:
-    """lead_* columns by row arithmetic (the leader's first row + frame offset, found by binary
-    search among the vehicles' first rows), or None when some vehicle's rows are not one
-    contiguous run with one row per frame (then the arithmetic would point at the wrong rows)."""
-    keys = _vehicle_key(df, "vehicle_id")
-    if keys is None:
+    """lead_* columns by row arithmetic, or None when some vehicle's rows are not one contiguous
+    run with one row per frame (then the arithmetic would point at the wrong rows). Within a
+    run of rows behind one leader id, the leader's row is the follower's row + a constant
+    (found once per run, by binary search among the vehicles' first rows) while both have
+    that frame."""
+    found = _vehicle_starts(df, "vehicle_id")
+    if (
+        found is None
+        or not df.select((pl.lit(found[0]) | (pl.col("frame").diff() == 1)).all()).item()
+    ):
         return None
-    rows = df.select("frame", key=keys["key"]).with_row_index("row")
-    same = pl.col("key") == pl.col("key").shift(1)
-    if not rows.select((~same | (pl.col("frame").diff() == 1)).all()).item():
-        return None
-    first = rows.filter(~same.fill_null(False))
-    n = pl.concat([first["row"].cast(pl.Int64), pl.Series([df.height], dtype=pl.Int64)]).diff().drop_nulls()
-    want = keys["rec_run"] * RUN + df["leader_id"]
-    at = first["key"].search_sorted(want.fill_null(-1)).clip(0, first.height - 1)
-    hit = first[at].select(pl.col("key") == want, "row", "frame", n=n.gather(at))
-    offset = df["frame"] - hit["frame"]
-    index = hit.select(pl.when(pl.col("key") & (offset >= 0) & (offset < pl.col("n")))
-                       .then(pl.col("row").cast(pl.Int64) + offset)).to_series()
-    return df.select(pl.col(c).gather(index).alias(f"lead_{c}") for c in LEAD)
+    new, first = found
+    first = first.with_columns(
+        frame=df["frame"].gather(first["row"]),
+        n=pl.concat([first["row"], pl.Series([df.height])]).diff().drop_nulls(),
+    )
+    leader = pl.col("leader_id")
+    seg_rows = df.select(pl.lit(new) | leader.ne_missing(leader.shift(1))).to_series().arg_true()
+    seg = df.select("leader_id", "frame")[seg_rows].with_columns(row=seg_rows.cast(pl.Int64))
+    follower = first["key"].gather(first["row"].search_sorted(seg["row"], side="right") - 1)
+    want = (follower // RUN * RUN + seg["leader_id"]).fill_null(-1)
+    lead = first[first["key"].search_sorted(want).clip(0, first.height - 1)]
+    hit = (lead["key"] == want).to_numpy()
+    lengths = np.diff(seg_rows.to_numpy(), append=df.height)
+    lo, hi, delta = (
+        np.repeat(np.where(hit, v.to_numpy(), 0), lengths)
+        for v in (
+            lead["frame"],
+            lead["frame"] + lead["n"],
+            lead["row"] - lead["frame"] - seg["row"] + seg["frame"],
+        )
+    )
+    frame = df["frame"].to_numpy()
+    valid = (frame >= lo) & (frame < hi)
+    lead_cols = df.select(LEAD)[np.where(valid, np.arange(df.height) + delta, 0).astype(ROW)]
+    return lead_cols.select(
+        pl.when(pl.Series(valid)).then(pl.col(c)).alias(f"lead_{c}") for c in LEAD
+    )
 
 
 # --- loading -----------------------------------------------------------------------------
@@ -126,56 +208,72 @@ def _load(data: PairData) -> pl.DataFrame:
     `piece` (trace index, one per vehicle so far); reject NaN/inf and duplicate frames."""
     where = f"{data.source} pairs"
     require_columns(data.pairs.collect_schema(), PAIRS, where, check_dtypes=False)
-    df = conform(data.pairs, PAIRS).collect()
+    df = conform(data.pairs, PAIRS).collect().rechunk()
     new, ordered = _new_vehicle(df)
     if not ordered:  # track sources arrive grouped and sorted: no sort, no copy
         df = df.sort("recording_id", "follower_id", "frame")
-        new, _ = _new_vehicle(df)
-    df = df.with_columns(vid=new.cum_sum().cast(pl.Int64))
-    df = df.with_columns(piece="vid")
-    _check_pairs(df, where)
+        new, ordered = _new_vehicle(df)
+    vid = _run_ids(new, first=1).set_sorted()
+    df = df.with_columns(vid=vid, piece=vid)
+    _check_finite(df, where)
+    if not ordered:  # sorted, yet a frame does not increase: it is given twice
+        _check_duplicates(df, where)
     return df
 
 
-def _check_pairs(df: pl.DataFrame, where: str) -> None:
-    """InvalidValueError for NaN/inf (null lead columns mean no leader), DuplicateKeyError for a
-    follower's frame given twice; both name recording, follower and frame."""
+def _check_finite(df: pl.DataFrame, where: str) -> None:
+    """InvalidValueError for NaN/inf (null lead columns mean no leader), naming recording,
+    follower and frame; only a column whose sum is not finite is searched row by row."""
     floats = [c for c, t in PAIRS.items() if t == pl.Float64]
-    bad = df.select((~pl.col(c).is_finite()).sum() for c in floats).row(0, named=True)
-    for name in (c for c in floats if bad[c]):
+    sums = df.select(floats).sum().row(0, named=True)  # a finite sum has no NaN/inf term
+    for name in (c for c in floats if not math.isfinite(sums[c])):
+        bad = df.select((~pl.col(name).is_finite()).sum()).item()
+        if not bad:  # the sum overflowed: every value is finite
+            continue
         row = df.filter(~pl.col(name).is_finite()).row(0, named=True)
         raise InvalidValueError(
             f"{where}: column {name!r} (recording {row['recording_id']}, follower "
-            f"{row['follower_id']}, frame {row['frame']})", f"is {row[name]} ({bad[name]} rows)",
+            f"{row['follower_id']}, frame {row['frame']})",
+            f"is {row[name]} ({bad} rows)",
             "repair or drop those rows in the source; values must be finite",
         )
+
+
+def _check_duplicates(df: pl.DataFrame, where: str) -> None:
+    """DuplicateKeyError for a follower's frame given twice, naming recording, follower and frame."""
     dup = (pl.col("vid") == pl.col("vid").shift(1)) & (pl.col("frame") == pl.col("frame").shift(1))
     if df.select(dup.any()).item():
         row = df.filter(dup).row(0, named=True)
         raise DuplicateKeyError(
             f"{where}: recording {row['recording_id']}, follower {row['follower_id']}, "
-            f"frame {row['frame']}", "appears twice", "keep one row per follower and frame",
+            f"frame {row['frame']}",
+            "appears twice",
+            "keep one row per follower and frame",
         )
 
 
 def _new_vehicle(df: pl.DataFrame) -> tuple[pl.Series, bool]:
     """Flags of each follower's first row, and whether each follower's rows are contiguous with
     frames increasing (a valid order for extraction, e.g. highD's id-then-frame order)."""
-    keys = _vehicle_key(df, "follower_id")
-    if keys is not None:
-        new = keys["key"].ne_missing(keys["key"].shift(1))
+    found = _vehicle_starts(df, "follower_id")
+    if found is not None:
+        new = found[0]
     else:
-        new = df.select(pl.any_horizontal(pl.col(c).ne_missing(pl.col(c).shift(1))
-                                          for c in ("recording_id", "follower_id"))).to_series()
-    back = df.select((~new & (pl.col("frame").diff() <= 0)).any()).item()
-    return new, not back and (keys is not None
-                              or new.sum() == df.select("recording_id", "follower_id").n_unique())
+        new = df.select(
+            pl.any_horizontal(
+                pl.col(c).ne_missing(pl.col(c).shift(1)) for c in ("recording_id", "follower_id")
+            )
+        ).to_series()
+    back = df.select((~pl.lit(new) & (pl.col("frame").diff() <= 0)).any()).item()
+    return new, not back and (
+        found is not None or new.sum() == df.select("recording_id", "follower_id").n_unique()
+    )
 
 
 def _split(df: pl.DataFrame, brk: pl.Expr) -> pl.DataFrame:
     """Start a new trace where the trace changes or `brk` holds (rows stay in their order)."""
-    new = pl.col("piece").ne_missing(pl.col("piece").shift(1)) | brk.fill_null(False)
-    return df.with_columns(piece=new.cum_sum().cast(pl.Int64))
+    new = df.select(pl.col("piece").ne_missing(pl.col("piece").shift(1)) | brk.fill_null(False))
+    return df.with_columns(piece=_run_ids(new.to_series(), first=1).set_sorted())
 
 
 def _changed(col: str) -> pl.Expr:
@@ -184,11 +282,21 @@ def _changed(col: str) -> pl.Expr:
 
 # --- filters ----------------------------------------------------------------------------
 # Row masks (vehicle_class, lane_change, no_leader) return (frame, rows to keep): they are
-# counted under the mask and applied together, in one copy. The other filters take the frame
-# (sorted by vehicle, then frame) and return the filtered or transformed frame.
-def _vehicle_class(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame, pl.Expr]:
+# counted under the mask and applied together, in one copy of the NARROW columns (plus `row`,
+# the source row). The other filters take that narrow frame (sorted by vehicle, then frame)
+# and return it filtered or transformed; from resampling on, its rows are grid points that
+# name their source rows. _widen gathers every source column for the grid points kept.
+NARROW = ("vid", "piece", "frame", "leader_id", "ego_v", "t")
+
+
+def _vehicle_class(
+    df: pl.DataFrame, cfg: FollowingConfig, hz: float
+) -> tuple[pl.DataFrame, pl.Expr]:
     classes = [c.lower() for c in cfg.vehicle_classes]
-    return df, pl.col("vehicle_class").str.to_lowercase().is_in(classes)
+    names = df["vehicle_class"].unique()  # a few names: lower-cased once each, not per row
+    return df, pl.col("vehicle_class").is_in(
+        names.filter(names.str.to_lowercase().is_in(classes)).implode()
+    )
 
 
 def _lane_change(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame, pl.Expr]:
@@ -197,7 +305,7 @@ def _lane_change(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.
     changed = (_changed("lane_id") & ~_changed("vid")).fill_null(False)
     if cfg.lane_change == "split":
         return _split(df, changed), pl.lit(True)
-    return df, ~changed.any().over("vid")
+    return df, ~pl.col("vid").is_in(pl.col("vid").filter(changed).implode())
 
 
 def _no_leader(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame, pl.Expr]:
@@ -220,42 +328,108 @@ def _min_speed(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFram
 
 def _resample(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
     """Grid points pos = f0 + n * dt * hz [source frames] from each trace's first frame f0 to
-    its last; values interpolated linearly between the samples around each point, inside the
-    trace only. When dt * hz is an integer k, the points are every k-th frame and, where that
-    frame exists, its values are copied exactly."""
+    its last: `row`, the source row at or before pos, and, unless every point is a source
+    frame, `row_hi` (the one at or after) and `w` (pos's place between them); `t` there. When
+    dt * hz is an integer k and every trace's frames are consecutive, the points are every
+    k-th row of each trace (picked by index, no join)."""
     ratio = cfg.dt * hz
     ratio = float(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 else ratio
+    starts = (
+        df.select(pl.col("piece").ne_missing(pl.col("piece").shift(1)))
+        .to_series()
+        .arg_true()
+        .to_numpy()
+    )
+    lengths = np.diff(starts, append=df.height)
+    frames = df["frame"].to_numpy()
+    if ratio.is_integer() and (frames[starts + lengths - 1] - frames[starts] == lengths - 1).all():
+        count = (lengths - 1) // int(ratio) + 1  # frames increase within a trace: consecutive
+        n = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        rows = (np.repeat(starts, count) + n * int(ratio)).astype(ROW)
+        return df[rows].with_columns(n=pl.Series(n, dtype=pl.Int32))
     spans = df.group_by("piece", maintain_order=True).agg(
-        f0=pl.col("frame").first(), f1=pl.col("frame").last())
+        f0=pl.col("frame").first(), f1=pl.col("frame").last()
+    )
     count = ((pl.col("f1") - pl.col("f0")) / ratio + 1e-9).floor().cast(pl.Int64) + 1
-    grid = (spans.select("piece", "f0", n=pl.int_ranges(0, count, dtype=pl.Int32))
-            .explode("n").select("piece", "n", pos=pl.col("f0") + pl.col("n") * ratio))
+    grid = (
+        spans.select("piece", "f0", n=pl.int_ranges(0, count, dtype=pl.Int32))
+        .explode("n")
+        .select("piece", "n", pos=pl.col("f0") + pl.col("n") * ratio)
+    )
     src = df.with_columns(pos_src=pl.col("frame").cast(pl.Float64))
-    lo = grid.join_asof(src, left_on="pos", right_on="pos_src", by="piece", strategy="backward",
-                        check_sortedness=False)
+    lo = grid.join_asof(
+        src,
+        left_on="pos",
+        right_on="pos_src",
+        by="piece",
+        strategy="backward",
+        check_sortedness=False,
+    )
     if lo.select((pl.col("pos_src") == pl.col("pos")).all()).item():
         return lo.drop("pos", "pos_src")
-    hi = grid.join_asof(src.select("piece", "pos_src", *MOVING), left_on="pos",
-                        right_on="pos_src", by="piece", strategy="forward",
-                        check_sortedness=False)
-    both = lo.hstack(hi.select(pl.col("pos_src", *MOVING).name.suffix("_hi")))
-    span = pl.col("pos_src_hi") - pl.col("pos_src")
-    w = pl.when(span > 0).then((pl.col("pos") - pl.col("pos_src")) / span).otherwise(0.0)
-    moved = [pl.col(c) + w * (pl.col(f"{c}_hi") - pl.col(c)) for c in MOVING]
-    return both.with_columns(moved).drop("pos", "pos_src", "pos_src_hi",
-                                         *(f"{c}_hi" for c in MOVING))
+    hi = grid.join_asof(
+        src.select("piece", "pos_src", "row", "t"),
+        left_on="pos",
+        right_on="pos_src",
+        by="piece",
+        strategy="forward",
+        check_sortedness=False,
+    )
+    span = hi["pos_src"] - lo["pos_src"]
+    w = lo.select(
+        pl.when(span > 0).then((pl.col("pos") - pl.col("pos_src")) / span).otherwise(0.0)
+    ).to_series()
+    return lo.with_columns(row_hi=hi["row"], w=w, t=pl.col("t") + w * (hi["t"] - pl.col("t"))).drop(
+        "pos", "pos_src"
+    )
 
 
 def _lag_warmup(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
-    """Derived features and the lead's state at t - dt, t - 2 dt; the first two steps of each
-    trace have no lags and are dropped, so step 0 is the third grid point."""
+    """The grid points one and two steps back (`row_lag1`, `row_lag2`, with `row_hi_*`, `w_*`
+    when interpolated), where the lead's state at t - dt, t - 2 dt is read; the first two
+    steps of each trace have none and are dropped, so step 0 is the third grid point."""
+    refs = [c for c in ("row", "row_hi", "w") if c in df.columns]
     return df.with_columns(
-        headway=pl.when(pl.col("ego_v") > 0).then(pl.col("gap") / pl.col("ego_v")),
-        rel_v=pl.col("lead_v") - pl.col("ego_v"),
-        lead_a_lag1=pl.col("lead_a").shift(1), lead_a_lag2=pl.col("lead_a").shift(2),
-        lead_v_lag1=pl.col("lead_v").shift(1), lead_v_lag2=pl.col("lead_v").shift(2),
+        *(pl.col(c).shift(k).alias(f"{c}_lag{k}") for k in (1, 2) for c in refs),
         step=(pl.col("n") - 2).cast(pl.Int32),
     ).filter(pl.col("n") >= 2)
+
+
+def _at(
+    src: pl.DataFrame, columns: list[str], grid: pl.DataFrame, suffix: str = ""
+) -> pl.DataFrame:
+    """`columns` of `src` at the grid's rows `row{suffix}`; where `w{suffix}` is set, the MOVING
+    ones interpolated linearly toward `row_hi{suffix}` (value + w * (next value - value))."""
+    lo = src.select(columns)[grid[f"row{suffix}"]]
+    if f"w{suffix}" not in grid.columns:
+        return lo
+    moving = [c for c in columns if c in MOVING]
+    hi = src.select(moving)[grid[f"row_hi{suffix}"]]
+    return lo.with_columns(pl.col(c) + grid[f"w{suffix}"] * (hi[c] - pl.col(c)) for c in moving)
+
+
+SKIP = ("piece", "keep", "frame", "lane_id")  # stale, or not in following: not gathered
+
+
+def _widen(grid: pl.DataFrame, src: pl.DataFrame) -> pl.DataFrame:
+    """The kept grid points with the columns of `src` (less SKIP), the lead's state at the lag
+    points, headway (gap / ego_v, null at standstill) and rel_v."""
+    lags = [
+        _at(src, ["lead_a", "lead_v"], grid, f"_lag{k}").rename(lambda c, k=k: f"{c}_lag{k}")
+        for k in (1, 2)
+    ]
+    out = pl.concat(
+        [
+            grid.select(pl.col("piece").set_sorted(), "n", "step"),
+            _at(src, [c for c in src.columns if c not in SKIP], grid),
+            *lags,
+        ],
+        how="horizontal",
+    )
+    return out.with_columns(
+        headway=pl.when(pl.col("ego_v") > 0).then(pl.col("gap") / pl.col("ego_v")),
+        rel_v=pl.col("lead_v") - pl.col("ego_v"),
+    )
 
 
 def window_steps(cfg: FollowingConfig) -> int | None:
@@ -272,19 +446,40 @@ def _max_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataF
     if per is None:
         return df
     window = pl.col("step") // per
-    return _split(df, window != window.shift(1)).with_columns(step=(pl.col("step") % per).cast(pl.Int32))
+    return _split(df, window != window.shift(1)).with_columns(
+        step=(pl.col("step") % per).cast(pl.Int32)
+    )
 
 
 def _min_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
-    span = pl.col("t").max().over("piece") - pl.col("t").min().over("piece")
-    return df.filter(span >= cfg.min_duration_s - 1e-9)
+    """Drop the traces whose max t - min t is below cfg.min_duration_s (per run of rows, numpy)."""
+    starts = (
+        df.select(pl.col("piece").ne_missing(pl.col("piece").shift(1)))
+        .to_series()
+        .arg_true()
+        .to_numpy()
+    )
+    t = df["t"].to_numpy()
+    span = np.maximum.reduceat(t, starts) - np.minimum.reduceat(t, starts)
+    return df.filter(
+        pl.Series(np.repeat(span >= cfg.min_duration_s - 1e-9, np.diff(starts, append=df.height)))
+    )
 
 
-MASKS = (("vehicle_class", _vehicle_class), ("lane_change", _lane_change),
-         ("no_leader", _no_leader))
-FILTERS = (("leader_change", _leader_change), ("data_gap", _data_gap), ("min_speed", _min_speed),
-           ("resample", _resample), ("lag_warmup", _lag_warmup),
-           ("max_duration", _max_duration), ("min_duration", _min_duration))
+MASKS = (
+    ("vehicle_class", _vehicle_class),
+    ("lane_change", _lane_change),
+    ("no_leader", _no_leader),
+)
+FILTERS = (
+    ("leader_change", _leader_change),
+    ("data_gap", _data_gap),
+    ("min_speed", _min_speed),
+    ("resample", _resample),
+    ("lag_warmup", _lag_warmup),
+    ("max_duration", _max_duration),
+    ("min_duration", _min_duration),
+)
 
 
 # --- driver ------------------------------------------------------------------------------
@@ -297,14 +492,19 @@ def _check(cfg: FollowingConfig, hz: float) -> None:
         ("source rate [Hz]", hz, hz > 0, "> 0"),
     ):
         if not ok:
-            raise OptionError(f"option {option}", f"is {value}, must be {rule}", "give a valid value")
+            raise OptionError(
+                f"option {option}", f"is {value}, must be {rule}", "give a valid value"
+            )
     if cfg.max_duration_s is None:
         return
     per = window_steps(cfg) if cfg.max_duration_s > 0 else 0  # NaN and <= 0: no valid window
     if per is not None and (per - 1) * cfg.dt < cfg.min_duration_s - 1e-9:
-        raise OptionError("option --max-duration-s", f"is {cfg.max_duration_s}: its windows would all be "
-                          f"shorter than --min-duration-s {cfg.min_duration_s}",
-                          "give at least min_duration_s + dt, or inf for whole traces")
+        raise OptionError(
+            "option --max-duration-s",
+            f"is {cfg.max_duration_s}: its windows would all be "
+            f"shorter than --min-duration-s {cfg.min_duration_s}",
+            "give at least min_duration_s + dt, or inf for whole traces",
+        )
 
 
 def _runs_of(sorted_ids: pl.Expr) -> pl.Expr:
@@ -314,23 +514,40 @@ def _runs_of(sorted_ids: pl.Expr) -> pl.Expr:
 
 def _tally(name: str, df: pl.DataFrame, before: dict | None) -> dict:
     """Vehicles, traces and rows left (under the `keep` mask if set) and removed since `before`."""
-    kept = (lambda e: e.filter(pl.col("keep"))) if "keep" in df.columns else (lambda e: e)
-    left = df.select(vehicles_left=_runs_of(kept(pl.col("vid"))),
-                     traces_left=_runs_of(kept(pl.col("piece"))),
-                     rows_left=kept(pl.col("vid")).len()).row(0, named=True)
+    ids = pl.col("vid", "piece")
+    ids = df.select(ids.filter(pl.col("keep")) if "keep" in df.columns else ids)
+    left = ids.select(
+        vehicles_left=_runs_of(pl.col("vid")),
+        traces_left=_runs_of(pl.col("piece")),
+        rows_left=pl.len(),
+    ).row(0, named=True)
     before = before or left
-    removed = {f"{k}_removed": before[f"{k}_left"] - left[f"{k}_left"]
-               for k in ("vehicles", "traces", "rows")}
+    removed = {
+        f"{k}_removed": before[f"{k}_left"] - left[f"{k}_left"]
+        for k in ("vehicles", "traces", "rows")
+    }
     return {"filter": name, **removed, **left}
 
 
 def _finish(df: pl.DataFrame, source: str) -> pl.DataFrame:
     """trace_id = "{source}:{recording_id}:{follower_id:04d}:{k}", k = the piece's index among
     the follower's kept traces in time order; FOLLOWING columns first, extras after."""
-    k = pl.col("piece").rank("dense").over("vid") - 1
-    trace_id = pl.format("{}:{}:{}:{}", pl.lit(source), "recording_id",
-                         pl.col("follower_id").cast(pl.String).str.zfill(4), k)
-    drop = {"vid", "piece", "n", "frame", "lane_id"}
+    first = pl.col("piece").ne_missing(pl.col("piece").shift(1))
+    traces = (
+        df.select("recording_id", "follower_id", "vid", "piece")
+        .filter(first)
+        .select(
+            trace_id=pl.format(
+                "{}:{}:{}:{}",
+                pl.lit(source),
+                "recording_id",
+                pl.col("follower_id").cast(pl.String).str.zfill(4),
+                pl.int_range(pl.len()).over("vid"),
+            )
+        )
+    )  # one row per trace: formatted once
+    trace_id = traces["trace_id"].gather(_run_ids(df.select(first).to_series()))
+    drop = {"vid", "piece", "n"}
     out = conform(df.lazy().with_columns(trace_id=trace_id), FOLLOWING)
     return out.select([c for c in out.collect_schema().names() if c not in drop]).collect()
 
@@ -350,7 +567,9 @@ def extract_following(data: PairData, cfg: FollowingConfig | None = None) -> Fol
     return extract_batches([data], cfg)
 
 
-def extract_batches(batches: Iterable[PairData], cfg: FollowingConfig | None = None) -> FollowingResult:
+def extract_batches(
+    batches: Iterable[PairData], cfg: FollowingConfig | None = None
+) -> FollowingResult:
     """extract_following over batches of one source that share no vehicle (e.g. highD recordings
     read a few at a time, so only one batch is in memory): the traces and counts are those of
     one PairData holding every batch."""
@@ -379,15 +598,20 @@ CHUNK_ROWS = 2_000_000
 
 def _chunks(df: pl.DataFrame) -> list[tuple[int, int]]:
     """(start, stop) row ranges of about CHUNK_ROWS rows that cut only between vehicles."""
+    if 0 < df.height <= CHUNK_ROWS:
+        return [(0, df.height)]
     starts = df.with_row_index("row").filter(pl.col("vid").ne_missing(pl.col("vid").shift(1)))
-    cuts = starts.filter((pl.col("row") // CHUNK_ROWS).ne_missing(
-        (pl.col("row") // CHUNK_ROWS).shift(1)))["row"].to_list()
+    cuts = starts.filter(
+        (pl.col("row") // CHUNK_ROWS).ne_missing((pl.col("row") // CHUNK_ROWS).shift(1))
+    )["row"].to_list()
     if not cuts:
         return []
     return list(zip(cuts, [*cuts[1:], df.height], strict=True))
 
 
-def _extract(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.DataFrame | None, list[dict]]:
+def _extract(
+    df: pl.DataFrame, cfg: FollowingConfig, hz: float
+) -> tuple[pl.DataFrame | None, list[dict]]:
     """The filter chain on whole vehicles; None once nothing is left (later filters count 0)."""
     rows = [_tally("input", df, None)]
     df = df.with_columns(keep=pl.lit(True))
@@ -395,12 +619,14 @@ def _extract(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> tuple[pl.Data
         df, keep = mask(df, cfg, hz)
         df = df.with_columns(keep=pl.col("keep") & keep)
         rows.append(_tally(name, df, rows[-1]))
+    src = df
+    df = df.select(pl.int_range(pl.len(), dtype=pl.get_index_type()).alias("row"), *NARROW, "keep")
     df = df.filter("keep").drop("keep")
     for name, step in FILTERS:
         if df.height:
             df = step(df, cfg, hz)
         rows.append(_tally(name, df, rows[-1]))
-    return (df if df.height else None), rows
+    return (_widen(df, src) if df.height else None), rows
 
 
 def _add(tallies: list[pl.DataFrame]) -> pl.DataFrame:
@@ -409,11 +635,12 @@ def _add(tallies: list[pl.DataFrame]) -> pl.DataFrame:
 
 
 def _empty(name: str, counts: pl.DataFrame) -> EmptySelectionError:
-    return EmptySelectionError(f"filter {name!r}", f"removed the last rows ({_summary(counts)})",
-                               FIXES[name])
+    return EmptySelectionError(
+        f"filter {name!r}", f"removed the last rows ({_summary(counts)})", FIXES[name]
+    )
 
 
 def _summary(counts: pl.DataFrame) -> str:
-    """"rows left: input 1000 > vehicle_class 1000 > ...", the path to the empty result."""
+    """ "rows left: input 1000 > vehicle_class 1000 > ...", the path to the empty result."""
     steps = (f"{r['filter']} {r['rows_left']}" for r in counts.iter_rows(named=True))
     return "rows left: " + " > ".join(steps)

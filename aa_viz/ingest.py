@@ -7,7 +7,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -60,56 +60,98 @@ def _frame_rate(path: str | Path, recordings: list[str] | None) -> float:
     rates = highd.read_recording_meta(path, recordings)["frameRate"].unique()
     if rates.len() != 1:
         raise InvalidValueError(
-            f"{path}: recordingMeta column 'frameRate'", f"differs between recordings ({rates.to_list()})",
+            f"{path}: recordingMeta column 'frameRate'",
+            f"differs between recordings ({rates.to_list()})",
             "ingest recordings of one frame rate together (--recordings)",
         )
     return float(rates[0])
 
 
-def read_highd(path: str | Path, recordings: list[str] | None = None,
-               source: str = "highd") -> PairData:
-    """PairData of highD-format recordings: validated tracks and their follower/leader pairs."""
+def read_highd(
+    path: str | Path,
+    recordings: list[str] | None = None,
+    source: str = "highd",
+    keep_tracks: bool = True,
+) -> PairData:
+    """PairData of highD-format recordings: validated tracks and their follower/leader pairs.
+    keep_tracks=False: no `tracks` (following alone), so the lateral columns only they use
+    (y, height) are not read at all."""
     from data_adapters import highd
 
     hz = _frame_rate(path, recordings)
-    tracks = highd.read_tracks(path, recordings)  # a plan over the parsed, validated CSV
+    tracks = highd.read_tracks(path, recordings, lateral=keep_tracks)  # parsed, checked
+    return _with_pairs(path, recordings, source, hz, tracks, keep_tracks)
+
+
+def _with_pairs(
+    path: str | Path,
+    recordings: list[str] | None,
+    source: str,
+    hz: float,
+    tracks: pl.LazyFrame,
+    keep_tracks: bool,
+) -> PairData:
+    """The PairData of `tracks` (read from `recordings`), with their pairs made here."""
+    from data_adapters import highd
+
     return PairData(
-        pairs=pairs_from_tracks(tracks), source=source, hz=hz,
-        inputs=tuple(highd.input_files(path, recordings)), tracks=tracks,
+        pairs=pairs_from_tracks(tracks),
+        source=source,
+        hz=hz,
+        inputs=tuple(highd.input_files(path, recordings)),
+        tracks=tracks if keep_tracks else None,
         attribution=highd.ATTRIBUTION if source == "highd" else SYNTHETIC_ATTRIBUTION,
     )
 
 
-def read_highd_batches(path: str | Path, recordings: list[str] | None = None,
-                       source: str = "highd") -> Iterator[PairData]:
+def read_highd_batches(
+    path: str | Path,
+    recordings: list[str] | None = None,
+    source: str = "highd",
+    keep_tracks: bool = True,
+) -> Iterator[PairData]:
     """read_highd of BATCH_RECORDINGS recordings at a time (for following.extract_batches),
-    after checking that all the chosen recordings share one frame rate. The next batch is read
-    in a thread while the caller works on this one (polars releases the GIL: both cores work)."""
+    once all the chosen recordings are known to share one frame rate. The next batch's CSVs
+    are parsed and checked in a thread while the caller works on this one, which is converted
+    and paired here, in the caller's thread: the two threads share the work (polars releases
+    the GIL, so both cores work)."""
     from data_adapters import highd
 
     recs = highd.select_recordings(path, recordings)
-    _frame_rate(path, recs)
-    batches = [recs[i:i + BATCH_RECORDINGS] for i in range(0, len(recs), BATCH_RECORDINGS)]
-    with ThreadPoolExecutor(max_workers=1) as reader:  # read the next batch while this one is used
-        ahead = reader.submit(read_highd, path, batches[0], source)
-        for upcoming in [*batches[1:], None]:
-            data = ahead.result()
+    batches = [recs[i : i + BATCH_RECORDINGS] for i in range(0, len(recs), BATCH_RECORDINGS)]
+    with ThreadPoolExecutor(max_workers=1) as reader:
+
+        def read(batch: list[str]) -> Future[highd.ParsedTracks]:
+            return reader.submit(highd.parse_tracks, path, batch, keep_tracks)
+
+        ahead = read(batches[0])
+        hz = _frame_rate(path, recs)  # while the first batch is read
+        for batch, upcoming in zip(batches, [*batches[1:], None], strict=True):
+            parsed = ahead.result()
             if upcoming is not None:
-                ahead = reader.submit(read_highd, path, upcoming, source)
-            yield data
-            del data
+                ahead = read(upcoming)
+            tracks = highd.convert_tracks(parsed)
+            del parsed
+            yield _with_pairs(path, batch, source, hz, tracks, keep_tracks)
+            del tracks  # free this batch before waiting for the next
 
 
-def read_source(source: str, path: str | Path | None, options: SourceOptions,
-                workdir: Path) -> Iterator[PairData]:
+def read_source(
+    source: str, path: str | Path | None, options: SourceOptions, workdir: Path
+) -> Iterator[PairData]:
     """Call the adapter of `source` (imported here, so each adapter is needed only when used);
     highD-format sources come in batches of recordings, the others as one PairData.
     Synthetic data are generated into workdir/synthetic and read as highD."""
     if source not in SOURCES:
-        raise OptionError("option --source", f"{source!r} is unknown", f"use one of {', '.join(SOURCES)}")
+        raise OptionError(
+            "option --source", f"{source!r} is unknown", f"use one of {', '.join(SOURCES)}"
+        )
     if source in NEEDS_PATH and path is None:
-        raise OptionError("option --path", f"is required with --source {source}",
-                          "give the file or folder to read")
+        raise OptionError(
+            "option --path",
+            f"is required with --source {source}",
+            "give the file or folder to read",
+        )
     recordings = list(options.recordings) if options.recordings else None
     if source == "highd":
         return read_highd_batches(path, recordings)  # type: ignore[arg-type]
@@ -136,8 +178,13 @@ def _keeping(batches: Iterator[PairData], seen: list[PairData]) -> Iterator[Pair
     """The batches, each also appended to `seen` (for its inputs, attribution and tracks, which
     are computed here so that the parsed CSV behind them is freed with the batch)."""
     for data in batches:
-        seen.append(replace(data, pairs=pl.LazyFrame(), tracks=None if data.tracks is None
-                            else data.tracks.collect().lazy()))
+        seen.append(
+            replace(
+                data,
+                pairs=pl.LazyFrame(),
+                tracks=None if data.tracks is None else data.tracks.collect().lazy(),
+            )
+        )
         yield data
 
 
@@ -162,8 +209,11 @@ def _publish(staging: Path, out: Path, has_tracks: bool) -> Run:
 
 def _summary(result: FollowingResult) -> dict[str, int]:
     following = result.following
-    return {"rows": following.height, "traces": following["trace_id"].n_unique(),
-            "followers": following.select("recording_id", "follower_id").n_unique()}
+    return {
+        "rows": following.height,
+        "traces": following["trace_id"].n_unique(),
+        "followers": following.select("recording_id", "follower_id").n_unique(),
+    }
 
 
 def source_following(source: str, cfg: FollowingConfig) -> FollowingConfig:
@@ -173,9 +223,14 @@ def source_following(source: str, cfg: FollowingConfig) -> FollowingConfig:
     return cfg
 
 
-def ingest(source: str = "sample", path: str | Path | None = None, out: str | Path | None = None,
-           following: FollowingConfig | None = None, options: SourceOptions | None = None,
-           progress: bool = False) -> Run:
+def ingest(
+    source: str = "sample",
+    path: str | Path | None = None,
+    out: str | Path | None = None,
+    following: FollowingConfig | None = None,
+    options: SourceOptions | None = None,
+    progress: bool = False,
+) -> Run:
     """Read `source`, extract traces with `following`, write following.parquet (and
     tracks.parquet where the source has tracks) into `out` (default runs/ingest-<time>), then
     record the manifest step (config with the max_duration_s used, input hashes, counts per filter, attribution). Everything
@@ -203,14 +258,23 @@ def ingest(source: str = "sample", path: str | Path | None = None, out: str | Pa
             outputs.append(stage.write_table("tracks", data.tracks).name)
         bar.update()
         run = _publish(staging, out, data.tracks is not None)
-        inputs = [out / p.relative_to(staging) if p.is_relative_to(staging) else p
-                  for p in map(Path, data.inputs)]
+        inputs = [
+            out / p.relative_to(staging) if p.is_relative_to(staging) else p
+            for p in map(Path, data.inputs)
+        ]
         bar.set_postfix_str("hashing inputs")
         run.record_step(
-            "ingest", config={"following": cfg, "source": source, "path": path, "options": options},
-            inputs=inputs, counts=result.counts.to_dicts(), outputs=outputs,
-            extra={"source": data.source, "hz": data.hz, "attribution": data.attribution,
-                   "summary": _summary(result)},
+            "ingest",
+            config={"following": cfg, "source": source, "path": path, "options": options},
+            inputs=inputs,
+            counts=result.counts.to_dicts(),
+            outputs=outputs,
+            extra={
+                "source": data.source,
+                "hz": data.hz,
+                "attribution": data.attribution,
+                "summary": _summary(result),
+            },
         )
         bar.update()
     finally:
@@ -221,9 +285,15 @@ def ingest(source: str = "sample", path: str | Path | None = None, out: str | Pa
 
 def markdown_table(frame: pl.DataFrame) -> str:
     """A whole table as Markdown text, every row and column shown."""
-    with pl.Config(tbl_rows=-1, tbl_cols=-1, tbl_hide_column_data_types=True,
-                   tbl_hide_dataframe_shape=True, tbl_formatting="ASCII_MARKDOWN",
-                   tbl_width_chars=400, fmt_str_lengths=200):
+    with pl.Config(
+        tbl_rows=-1,
+        tbl_cols=-1,
+        tbl_hide_column_data_types=True,
+        tbl_hide_dataframe_shape=True,
+        tbl_formatting="ASCII_MARKDOWN",
+        tbl_width_chars=400,
+        fmt_str_lengths=200,
+    ):
         return str(frame)
 
 

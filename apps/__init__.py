@@ -1,2 +1,2 @@
 """The interactive sinks of aa-viz: the Streamlit style explorer (`explorer.py`, pages in
-`app_pages/`) and the viser 3D replay. UI only; the data logic lives in `aa_viz`."""
+`app_pages/`, served by `serve.py`) and the viser 3D replay. UI only; the logic lives in `aa_viz`."""

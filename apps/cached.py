@@ -1,8 +1,10 @@
 """Streamlit cache wrappers around `aa_viz.explore` for the explorer's pages, keyed on the run
-path, the tags file's modification time and frozen configs, so a rerun reuses finished work."""
+path, the tags file's modification time and frozen configs; `warm` fills them before serving."""
 
 from __future__ import annotations
 
+import argparse
+import time
 from pathlib import Path
 
 import polars as pl
@@ -12,6 +14,21 @@ from aa_viz import explore
 from aa_viz.explore import ExplorerConfig, FilterChoices, StyleView, TagFilter
 
 RUN_KEY = "explorer_run"
+
+
+def run_argument(argv: list[str]) -> str:
+    """The `--run RUN` given after `streamlit run explorer.py --`, or "" for the bundled sample."""
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--run", default="")
+    return parser.parse_known_args(argv)[0].run
+
+
+def resolve_run(text: str) -> str:
+    """The run folder to show, absolute: `text`, or the bundled sample when it is empty
+    (InputError if it is not a classified run)."""
+    path = text.strip() or sample_run_path()
+    explore.open_run(path)
+    return str(Path(path).resolve())
 
 
 def current_run() -> str:
@@ -46,12 +63,29 @@ def stats(path: str, mtime_ns: int, chosen: TagFilter, cfg: ExplorerConfig) -> S
 
 
 @st.cache_data(max_entries=64)
-def traces(path: str, mtime_ns: int, search: str, labels: tuple[str, ...], limit: int) -> pl.DataFrame:
+def traces(
+    path: str, mtime_ns: int, search: str, labels: tuple[str, ...], limit: int
+) -> pl.DataFrame:
     return explore.find_traces(path, search, labels, limit)
 
 
 @st.cache_data(max_entries=32)
-def trace(path: str, mtime_ns: int, trace_id: str, cfg: ExplorerConfig) -> tuple[pl.DataFrame, pl.DataFrame]:
+def trace(
+    path: str, mtime_ns: int, trace_id: str, cfg: ExplorerConfig
+) -> tuple[pl.DataFrame, pl.DataFrame]:
     """(series, bands) of one trace."""
     rows = explore.trace_rows(path, trace_id)
     return explore.trace_series(rows, cfg), explore.tag_bands(rows)
+
+
+def warm(text: str) -> dict[str, float]:
+    """Fill the caches the Styles page's first render reads for the run `text` (its tags, filter
+    choices and unfiltered statistics with the default bins); [s] spent per stage."""
+    start = time.perf_counter()
+    path = resolve_run(text)
+    mtime = stamp(path)
+    _view(path, mtime)
+    loaded = time.perf_counter()
+    choices(path, mtime)
+    stats(path, mtime, TagFilter(), ExplorerConfig())
+    return {"tags": loaded - start, "statistics": time.perf_counter() - loaded}

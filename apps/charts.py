@@ -26,15 +26,23 @@ def pdf_chart(pdf: pl.DataFrame, x_title: str, height: int = 260) -> alt.Chart:
             x=alt.X("bin_center:Q", title=x_title),
             y=alt.Y("density:Q", title="PDF"),
             color=alt.Color("style:N", scale=STYLE_SCALE, title="style"),
-            tooltip=["style", alt.Tooltip("bin_center:Q", format=".2f"), alt.Tooltip("density:Q", format=".3f")],
+            tooltip=[
+                "style",
+                alt.Tooltip("bin_center:Q", format=".2f"),
+                alt.Tooltip("density:Q", format=".3f"),
+            ],
         )
     )
 
 
 def shares_chart(summary: pl.DataFrame, height: int = 220) -> alt.Chart:
     """Braking and accelerating shares of each style's actions, as grouped bars."""
-    long = summary.select("style", braking="share_braking", accelerating="share_accelerating").unpivot(
-        index="style", variable_name="action", value_name="share",
+    long = summary.select(
+        "style", braking="share_braking", accelerating="share_accelerating"
+    ).unpivot(
+        index="style",
+        variable_name="action",
+        value_name="share",
     )
     return (
         alt.Chart(long, height=height)
@@ -49,14 +57,18 @@ def shares_chart(summary: pl.DataFrame, height: int = 220) -> alt.Chart:
     )
 
 
-def trace_chart(series: pl.DataFrame, bands: pl.DataFrame, panels: list[str], width: int = 760) -> alt.VConcatChart:
+def trace_chart(
+    series: pl.DataFrame, bands: pl.DataFrame, panels: list[str], width: int = 760
+) -> alt.VConcatChart:
     """The tag strip above one panel per quantity, sharing the time axis."""
     strip = tag_strip(bands).properties(width=width)
     stack = [trace_panel(series, bands, panel).properties(width=width) for panel in panels]
     return alt.vconcat(strip, *stack, spacing=12).resolve_scale(x="shared", color="independent")
 
 
-def trace_panel(series: pl.DataFrame, bands: pl.DataFrame, panel: str, height: int = 140) -> alt.LayerChart:
+def trace_panel(
+    series: pl.DataFrame, bands: pl.DataFrame, panel: str, height: int = 140
+) -> alt.LayerChart:
     """One quantity of a trace over time with each style's tagged stretches as coloured bands."""
     lines = (
         alt.Chart(series.filter(pl.col("panel") == panel))
@@ -64,19 +76,36 @@ def trace_panel(series: pl.DataFrame, bands: pl.DataFrame, panel: str, height: i
         .encode(
             x=alt.X("t:Q", title="t [s]" if panel.startswith("acceleration") else None, scale=TIME),
             y=alt.Y("value:Q", title=panel, scale=alt.Scale(zero=False)),
-            color=alt.Color("series:N", scale=SERIES_SCALE, title="vehicle",
-                            legend=alt.Legend() if panel.startswith("speed") else None),
-            tooltip=["series", alt.Tooltip("t:Q", format=".2f"), alt.Tooltip("value:Q", format=".2f")],
+            color=alt.Color(
+                "series:N",
+                scale=SERIES_SCALE,
+                title="vehicle",
+                legend=alt.Legend() if panel.startswith("speed") else None,
+            ),
+            tooltip=[
+                "series",
+                alt.Tooltip("t:Q", format=".2f"),
+                alt.Tooltip("value:Q", format=".2f"),
+            ],
         )
     )
     shaded = (
         alt.Chart(bands)
         .mark_rect(opacity=0.15)
         .encode(
-            x="t_start:Q", x2="t_end:Q",
-            color=alt.Color("style:N", scale=STYLE_SCALE, title="tag",
-                            legend=alt.Legend() if panel.startswith("headway") else None),
-            tooltip=["style", alt.Tooltip("t_start:Q", format=".2f"), alt.Tooltip("t_end:Q", format=".2f")],
+            x="t_start:Q",
+            x2="t_end:Q",
+            color=alt.Color(
+                "style:N",
+                scale=STYLE_SCALE,
+                title="tag",
+                legend=alt.Legend() if panel.startswith("headway") else None,
+            ),
+            tooltip=[
+                "style",
+                alt.Tooltip("t_start:Q", format=".2f"),
+                alt.Tooltip("t_end:Q", format=".2f"),
+            ],
         )
     )
     layers = [shaded, lines]
@@ -91,19 +120,35 @@ def tag_strip(bands: pl.DataFrame, height: int = 90) -> alt.Chart:
         alt.Chart(bands, height=height)
         .mark_rect()
         .encode(
-            x=alt.X("t_start:Q", title=None, scale=TIME), x2="t_end:Q",
+            x=alt.X("t_start:Q", title=None, scale=TIME),
+            x2="t_end:Q",
             y=alt.Y("style:N", scale=alt.Scale(domain=list(STYLES)), title="tags"),
             color=alt.Color("style:N", scale=STYLE_SCALE, legend=None),
-            tooltip=["style", alt.Tooltip("t_start:Q", format=".2f"), alt.Tooltip("t_end:Q", format=".2f")],
+            tooltip=[
+                "style",
+                alt.Tooltip("t_start:Q", format=".2f"),
+                alt.Tooltip("t_end:Q", format=".2f"),
+            ],
         )
     )
 
 
 def target_headways() -> alt.Chart:
     """Dashed horizontal rules at each style's target headway (Sec. III-A, Kesting et al. 2008)."""
-    targets = pl.DataFrame({"style": list(TARGET_HEADWAYS), "headway": list(TARGET_HEADWAYS.values())})
+    targets = pl.DataFrame(
+        {"style": list(TARGET_HEADWAYS), "headway": list(TARGET_HEADWAYS.values())}
+    )
     return (
         alt.Chart(targets)
         .mark_rule(strokeDash=[4, 3], opacity=0.8)
         .encode(y="headway:Q", color=alt.Color("style:N", scale=STYLE_SCALE, legend=None))
     )
+
+
+def sample_charts() -> list[alt.Chart]:
+    """One chart of each kind the Styles page draws, on one-row tables (the server's warm-up)."""
+    pdf = pl.DataFrame({"style": [STYLES[0]], "bin_center": [0.0], "density": [1.0]})
+    summary = pl.DataFrame(
+        {"style": [STYLES[0]], "share_braking": [0.5], "share_accelerating": [0.5]}
+    )
+    return [pdf_chart(pdf, "x"), shares_chart(summary)]

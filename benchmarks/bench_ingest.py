@@ -23,7 +23,7 @@ import numpy as np
 
 CACHE = Path(__file__).resolve().parent / ".cache"
 SIDES = {
-    "ours": "ours: data_adapters.highd + aa_viz.following (polars, batches)",
+    "ours": "ours: CSV -> following.parquet (highd + following, polars)",
     "pandas": "pandas reference (read_csv + per-track groupby)",
     "ingest": "aa-viz ingest end to end (+ tracks.parquet, input hashes)",
 }
@@ -53,7 +53,7 @@ def run_ours(folder: Path, out: Path) -> dict:
     from aa_viz.following import extract_batches
     from aa_viz.ingest import read_highd_batches
 
-    following = extract_batches(read_highd_batches(folder)).following
+    following = extract_batches(read_highd_batches(folder, keep_tracks=False)).following
     following.write_parquet(out / "following.parquet")
     return {"rows": following.height, "traces": following["trace_id"].n_unique()}
 
@@ -76,9 +76,17 @@ def _pandas_piece(ego: dict, lead: dict, lo: int, hi: int, ratio: int, cfg, hz: 
     if len(rows) < 3 or (rows[-1] - rows[2]) / hz < cfg.min_duration_s - 1e-9:
         return None
     li = ego["frame"][rows] - lead["frame"][0]
-    out = pd.DataFrame({"t": (ego["frame"][rows] - 1) / hz, "ego_x": ego["x"][rows],
-                        "ego_v": ego["v"][rows], "ego_a": ego["a"][rows], "lead_x": lead["x"][li],
-                        "lead_v": lead["v"][li], "lead_a": lead["a"][li]})
+    out = pd.DataFrame(
+        {
+            "t": (ego["frame"][rows] - 1) / hz,
+            "ego_x": ego["x"][rows],
+            "ego_v": ego["v"][rows],
+            "ego_a": ego["a"][rows],
+            "lead_x": lead["x"][li],
+            "lead_v": lead["v"][li],
+            "lead_a": lead["a"][li],
+        }
+    )
     out["gap"] = out["lead_x"] - out["ego_x"] - (ego["length"] + lead["length"]) / 2
     out["headway"] = out["gap"] / out["ego_v"]
     out["rel_v"] = out["lead_v"] - out["ego_v"]
@@ -121,17 +129,31 @@ def _pandas_recording(folder: Path, rec: str, cfg) -> list:
     tracks = {}
     for vid, g in raw.groupby("id", sort=True):  # as the highD tools: one dict of arrays per track
         sign = -1.0 if meta.at[vid, "drivingDirection"] == 1 else 1.0
-        tracks[vid] = {"frame": g["frame"].to_numpy(), "precedingId": g["precedingId"].to_numpy(),
-                       "x": sign * (g["x"].to_numpy() + g["width"].to_numpy() / 2),
-                       "v": sign * g["xVelocity"].to_numpy(), "a": sign * g["xAcceleration"].to_numpy(),
-                       "length": float(g["width"].iloc[0])}
+        tracks[vid] = {
+            "frame": g["frame"].to_numpy(),
+            "precedingId": g["precedingId"].to_numpy(),
+            "x": sign * (g["x"].to_numpy() + g["width"].to_numpy() / 2),
+            "v": sign * g["xVelocity"].to_numpy(),
+            "a": sign * g["xAcceleration"].to_numpy(),
+            "length": float(g["width"].iloc[0]),
+        }
     out = []
     for vid, ego in tracks.items():
-        if meta.at[vid, "class"].lower() not in cfg.vehicle_classes or meta.at[vid, "numLaneChanges"] > 0:
+        if (
+            meta.at[vid, "class"].lower() not in cfg.vehicle_classes
+            or meta.at[vid, "numLaneChanges"] > 0
+        ):
             continue
         for k, piece in enumerate(_pandas_track(ego, tracks, cfg, hz)):
-            out.append(piece.assign(recording_id=rec, trace_id=f"highd:{rec}:{vid:04d}:{k}",
-                                    follower_id=vid, ego_length=ego["length"], vehicle_class="car"))
+            out.append(
+                piece.assign(
+                    recording_id=rec,
+                    trace_id=f"highd:{rec}:{vid:04d}:{k}",
+                    follower_id=vid,
+                    ego_length=ego["length"],
+                    vehicle_class="car",
+                )
+            )
     return out
 
 
@@ -142,8 +164,9 @@ def run_pandas(folder: Path, out: Path) -> dict:
 
     cfg = FollowingConfig()
     recs = sorted(p.name.removesuffix("_tracks.csv") for p in folder.glob("*_tracks.csv"))
-    following = pd.concat([piece for rec in recs for piece in _pandas_recording(folder, rec, cfg)],
-                          ignore_index=True)
+    following = pd.concat(
+        [piece for rec in recs for piece in _pandas_recording(folder, rec, cfg)], ignore_index=True
+    )
     following.to_parquet(out / "following.parquet")
     return {"rows": len(following), "traces": following["trace_id"].nunique()}
 
@@ -153,7 +176,9 @@ def child(side: str, folder: Path) -> None:
     """Run one side in this process and print its figures as one JSON line."""
     with tempfile.TemporaryDirectory(prefix=f"bench-ingest-{side}-") as tmp:
         start = time.perf_counter()
-        figures = {"ours": run_ours, "pandas": run_pandas, "ingest": run_ingest}[side](folder, Path(tmp))
+        figures = {"ours": run_ours, "pandas": run_pandas, "ingest": run_ingest}[side](
+            folder, Path(tmp)
+        )
         figures["seconds"] = time.perf_counter() - start
     usage = resource.getrusage(resource.RUSAGE_SELF)
     figures["peak_rss_mb"] = usage.ru_maxrss / 1024
@@ -162,8 +187,12 @@ def child(side: str, folder: Path) -> None:
 
 
 def measure(side: str, folder: Path) -> dict:
-    done = subprocess.run([sys.executable, __file__, "--child", side, "--data", str(folder)],
-                          capture_output=True, text=True, check=False)
+    done = subprocess.run(
+        [sys.executable, __file__, "--child", side, "--data", str(folder)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     if done.returncode != 0:
         sys.exit(f"{side} failed:\n{done.stderr[-3000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -171,8 +200,12 @@ def measure(side: str, folder: Path) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--recordings", type=int, default=60, help="synthetic recordings [default: 60, highD]")
-    parser.add_argument("--scale", type=float, default=1.0, help="recording length x 300 s [default: 1]")
+    parser.add_argument(
+        "--recordings", type=int, default=60, help="synthetic recordings [default: 60, highD]"
+    )
+    parser.add_argument(
+        "--scale", type=float, default=1.0, help="recording length x 300 s [default: 1]"
+    )
     parser.add_argument("--cache", type=Path, default=CACHE, help="where generated data are kept")
     parser.add_argument("--no-ingest", action="store_true", help="skip the end-to-end ingest run")
     parser.add_argument("--child", choices=sorted(SIDES), help=argparse.SUPPRESS)
@@ -185,22 +218,33 @@ def main() -> None:
     csv = sorted(folder.glob("*.csv"))
     mb = sum(p.stat().st_size for p in csv) / 1e6
     rows = sum(1 for p in folder.glob("*_tracks.csv") for _ in open(p, "rb")) - args.recordings
-    print(f"synthetic highD: {args.recordings} recordings, {rows / 1e6:.2f} M track rows, {mb:.0f} MB CSV "
-          f"({f'generated in {gen_s:.0f} s' if gen_s else 'cached'}; {folder})")
+    print(
+        f"synthetic highD: {args.recordings} recordings, {rows / 1e6:.2f} M track rows, {mb:.0f} MB CSV "
+        f"({f'generated in {gen_s:.0f} s' if gen_s else 'cached'}; {folder})"
+    )
     sides = [s for s in ("ours", "pandas", "ingest") if not (s == "ingest" and args.no_ingest)]
-    print(f"{'side':60s} {'wall s':>7s} {'CPU s':>7s} {'MB/s':>6s} {'peak RSS MB':>11s} "
-          f"{'rows':>9s} {'traces':>6s}")
+    print(
+        f"{'side':60s} {'wall s':>7s} {'CPU s':>7s} {'MB/s':>6s} {'peak RSS MB':>11s} "
+        f"{'rows':>9s} {'traces':>6s}"
+    )
     results = {}
     for side in sides:  # each line as soon as its side is done
         r = results[side] = measure(side, folder)
-        print(f"{SIDES[side]:60s} {r['seconds']:7.1f} {r['cpu_seconds']:7.1f} {mb / r['seconds']:6.1f} "
-              f"{r['peak_rss_mb']:11.0f} {r['rows']:9d} {r['traces']:6d}", flush=True)
+        print(
+            f"{SIDES[side]:60s} {r['seconds']:7.1f} {r['cpu_seconds']:7.1f} {mb / r['seconds']:6.1f} "
+            f"{r['peak_rss_mb']:11.0f} {r['rows']:9d} {r['traces']:6d}",
+            flush=True,
+        )
     ours, ref = results["ours"], results["pandas"]
     ratio = ref["seconds"] / ours["seconds"]
-    print(f"CPU-time ratio pandas / ours (less sensitive to a loaded machine): "
-          f"{ref['cpu_seconds'] / ours['cpu_seconds']:.1f}x")
-    print(f"targets: >= 10x faster: {ratio >= 10}; peak RSS < 6 GB: {ours['peak_rss_mb'] < 6144}; "
-          f"under 60 s: {ours['seconds'] < 60}")
+    print(
+        f"CPU-time ratio pandas / ours (less sensitive to a loaded machine): "
+        f"{ref['cpu_seconds'] / ours['cpu_seconds']:.1f}x"
+    )
+    print(
+        f"targets: >= 10x faster: {ratio >= 10}; peak RSS < 6 GB: {ours['peak_rss_mb'] < 6144}; "
+        f"under 60 s: {ours['seconds'] < 60}"
+    )
     print(f"{ratio:.1f}x")
 
 

@@ -48,25 +48,31 @@ def test_filter_choices_list_what_the_run_holds(view):
     assert (choices.speed_min, choices.speed_max) == (10.0, 31.0)
 
 
-@pytest.mark.parametrize(("chosen", "rows"), [
-    (TagFilter(), 10),
-    (TagFilter(recordings=("02",)), 3),
-    (TagFilter(vehicle_classes=("truck",)), 3),
-    (TagFilter(speed_range=(15.0, 25.0)), 4),
-    (TagFilter(labels=("normal", "aggressive")), 7),
-    (TagFilter(recordings=("01",), vehicle_classes=("car",)), 4),
-    (TagFilter(recordings=("02",), labels=("aggressive",)), 0),
-])
+@pytest.mark.parametrize(
+    ("chosen", "rows"),
+    [
+        (TagFilter(), 10),
+        (TagFilter(recordings=("02",)), 3),
+        (TagFilter(vehicle_classes=("truck",)), 3),
+        (TagFilter(speed_range=(15.0, 25.0)), 4),
+        (TagFilter(labels=("normal", "aggressive")), 7),
+        (TagFilter(recordings=("01",), vehicle_classes=("car",)), 4),
+        (TagFilter(recordings=("02",), labels=("aggressive",)), 0),
+    ],
+)
 def test_filters_keep_the_matching_rows(view, chosen, rows):
     assert explore.apply_filter(view, chosen).collect().height == rows
 
 
 def test_style_view_densities_equal_hand_computed_values(view):
-    cfg = ExplorerConfig(accel_min=-0.4, accel_max=0.4, accel_bin=0.2, headway_max=2.5, headway_bin=0.5)
+    cfg = ExplorerConfig(
+        accel_min=-0.4, accel_max=0.4, accel_bin=0.2, headway_max=2.5, headway_bin=0.5
+    )
     shown = explore.style_view(view, TagFilter(), cfg)
     assert (shown.n_rows, shown.n_traces) == (10, 3)
     accel = {
-        (r["style"], round(r["bin_left"], 6)): r["density"] for r in shown.stats.accel_pdf.iter_rows(named=True)
+        (r["style"], round(r["bin_left"], 6)): r["density"]
+        for r in shown.stats.accel_pdf.iter_rows(named=True)
     }
     # aggressive a = 0.25, 0.25, -0.05: density = count / (n * width)
     assert accel["aggressive", 0.2] == pytest.approx(2 / (3 * 0.2))
@@ -76,7 +82,8 @@ def test_style_view_densities_equal_hand_computed_values(view):
     assert accel["normal", -0.2] == pytest.approx(2 / (5 * 0.2))
     assert accel["conservative", -0.4] == pytest.approx(3 / (3 * 0.2))
     headway = {
-        (r["style"], round(r["bin_left"], 6)): r["density"] for r in shown.stats.headway_pdf.iter_rows(named=True)
+        (r["style"], round(r["bin_left"], 6)): r["density"]
+        for r in shown.stats.headway_pdf.iter_rows(named=True)
     }
     assert headway["aggressive", 0.5] == pytest.approx(2 / (3 * 0.5))
     assert headway["aggressive", 1.0] == pytest.approx(1 / (3 * 0.5))
@@ -93,10 +100,37 @@ def test_a_filter_changes_the_style_counts(view):
     assert counts == {"aggressive": 0, "normal": 2, "conservative": 1}
 
 
+def test_summary_markdown_formats_counts_shares_and_missing_modes():
+    summary = pl.DataFrame(
+        {
+            "style": ["aggressive", "normal"],
+            "n_tags": [1234567, 0],
+            "share_of_rows": [0.25, 0.0],
+            "share_double_tagged": [0.125, None],
+            "share_braking": [1.0, None],
+            "share_accelerating": [0.0, None],
+            "accel_mode": [-0.2, None],
+            "headway_mode": [0.95, None],
+        }
+    )
+    lines = explore.summary_markdown(summary).splitlines()
+    assert lines[0] == (
+        "| style | actions | of all | double | braking | accel. | a mode [m/s²] | headway mode [s] |"
+    )
+    assert lines[2] == "| aggressive | 1,234,567 | 25.0% | 12.5% | 100.0% | 0.0% | -0.20 | 0.95 |"
+    assert lines[3] == "| normal | 0 | 0.0% | – | – | – | – | – |"
+    assert len(lines) == 4
+
+
 def test_find_traces_searches_ids_case_insensitively_and_by_label(tiny):
-    assert explore.find_traces(tiny, "01:").get_column("trace_id").to_list() == ["tiny:01:1:0", "tiny:01:2:0"]
+    assert explore.find_traces(tiny, "01:").get_column("trace_id").to_list() == [
+        "tiny:01:1:0",
+        "tiny:01:2:0",
+    ]
     assert explore.find_traces(tiny, "TINY:02").get_column("trace_id").to_list() == ["tiny:02:3:0"]
-    assert explore.find_traces(tiny, labels=("conservative",)).get_column("trace_id").to_list() == ["tiny:01:2:0"]
+    assert explore.find_traces(tiny, labels=("conservative",)).get_column("trace_id").to_list() == [
+        "tiny:01:2:0"
+    ]
     assert explore.find_traces(tiny, limit=2).height == 2
     assert explore.find_traces(tiny, "no such trace").is_empty()
 
@@ -121,12 +155,14 @@ def test_tag_bands_of_a_trace_equal_hand_computed_stretches(tiny):
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.booleans(), st.booleans(), st.booleans()), min_size=2, max_size=40))
 def test_tag_bands_cover_exactly_the_tagged_samples(flags):
-    rows = pl.DataFrame({
-        "t": [i * DT for i in range(len(flags))],
-        "is_aggressive": [f[0] for f in flags],
-        "is_normal": [f[1] for f in flags],
-        "is_conservative": [f[2] for f in flags],
-    })
+    rows = pl.DataFrame(
+        {
+            "t": [i * DT for i in range(len(flags))],
+            "is_aggressive": [f[0] for f in flags],
+            "is_normal": [f[1] for f in flags],
+            "is_conservative": [f[2] for f in flags],
+        }
+    )
     bands = explore.tag_bands(rows)
     for i, style in enumerate(("aggressive", "normal", "conservative")):
         mine = bands.filter(style=style).sort("t_start")
@@ -149,7 +185,11 @@ def test_open_run_names_the_missing_folder_or_table(tmp_path):
 
 
 def test_data_page_reads_tables_counts_and_attribution(tiny):
-    assert dict(explore.table_rows(tiny).iter_rows()) == {"following": 10, "tags": 10, "trace_styles": 3}
+    assert dict(explore.table_rows(tiny).iter_rows()) == {
+        "following": 10,
+        "tags": 10,
+        "trace_styles": 3,
+    }
     step = explore.ingest_step(tiny)
     assert explore.data_source(step) == "tiny"
     assert explore.attribution(step) == ATTRIBUTION

@@ -30,10 +30,22 @@ def make_pairs(t: np.ndarray, hz: float, **columns) -> pl.LazyFrame:
     follower 30 m (bumper to bumper) behind a 4.5 m leader."""
     ego_x = columns.pop("ego_x", 20.0 * t)
     base = {
-        "recording_id": "r", "follower_id": 1, "leader_id": 2, "frame": np.rint(t * hz).astype(int),
-        "t": t, "ego_x": ego_x, "ego_v": 20.0, "ego_a": 0.0, "ego_length": 4.5,
-        "lead_x": ego_x + 34.5, "lead_v": 20.0, "lead_a": 0.0, "lead_length": 4.5, "gap": 30.0,
-        "lane_id": 1, "vehicle_class": "car",
+        "recording_id": "r",
+        "follower_id": 1,
+        "leader_id": 2,
+        "frame": np.rint(t * hz).astype(int),
+        "t": t,
+        "ego_x": ego_x,
+        "ego_v": 20.0,
+        "ego_a": 0.0,
+        "ego_length": 4.5,
+        "lead_x": ego_x + 34.5,
+        "lead_v": 20.0,
+        "lead_a": 0.0,
+        "lead_length": 4.5,
+        "gap": 30.0,
+        "lane_id": 1,
+        "vehicle_class": "car",
     }
     base.update(columns)
     return conform(pl.DataFrame(base).lazy(), PAIRS)
@@ -46,7 +58,9 @@ def extract(pairs: pl.LazyFrame, hz: float, **cfg):
 @pytest.fixture(scope="module")
 def fixture_result():
     tracks = highd.read_tracks(FIXTURE)
-    return extract_following(PairData(pairs=pairs_from_tracks(tracks), source="highd", hz=25.0), SHORT)
+    return extract_following(
+        PairData(pairs=pairs_from_tracks(tracks), source="highd", hz=25.0), SHORT
+    )
 
 
 def test_pairs_join_leader_at_same_frame():
@@ -67,8 +81,9 @@ def test_pairs_same_by_row_arithmetic_and_by_join():
     fast = pairs_from_tracks(tracks.lazy()).collect().sort(key)
     shuffled = tracks.sample(fraction=1.0, shuffle=True, seed=3)  # not contiguous: hash join
     assert pairs_from_tracks(shuffled.lazy()).collect().sort(key).equals(fast)
-    holed = tracks.filter(~((pl.col("recording_id") == "01") & (pl.col("vehicle_id") == 1)
-                            & (pl.col("frame") == 5)))
+    holed = tracks.filter(
+        ~((pl.col("recording_id") == "01") & (pl.col("vehicle_id") == 1) & (pl.col("frame") == 5))
+    )
     pairs = pairs_from_tracks(holed.lazy()).collect().filter(recording_id="01", follower_id=2)
     assert pairs.filter(frame=5)["lead_x"].item() is None  # the leader is absent there
     assert pairs.filter(frame=6)["gap"].item() == pytest.approx(26.8)
@@ -91,9 +106,19 @@ def test_fixture_gaps_and_headways_by_hand(fixture_result):
 
 def test_fixture_counts_per_filter(fixture_result):
     counts = {r["filter"]: r for r in fixture_result.counts.iter_rows(named=True)}
-    assert list(counts) == ["input", "vehicle_class", "lane_change", "no_leader", "leader_change",
-                            "data_gap", "min_speed", "resample", "lag_warmup", "max_duration",
-                            "min_duration"]
+    assert list(counts) == [
+        "input",
+        "vehicle_class",
+        "lane_change",
+        "no_leader",
+        "leader_change",
+        "data_gap",
+        "min_speed",
+        "resample",
+        "lag_warmup",
+        "max_duration",
+        "min_duration",
+    ]
     assert (counts["input"]["vehicles_left"], counts["input"]["rows_left"]) == (8, 110)
     assert counts["vehicle_class"]["vehicles_removed"] == 2  # the two trucks of recording 01
     assert counts["lane_change"]["vehicles_removed"] == 1  # 02/3 moves from lane 6 to lane 5
@@ -107,11 +132,14 @@ def test_leader_change_splits_and_lane_change_policy(fixture_result):
     assert ids == ["highd:01:0002:0", "highd:01:0004:0", "highd:02:0002:0", "highd:02:0002:1"]
     pieces = fixture_result.following.filter(follower_id=2, recording_id="02")
     assert pieces.group_by("trace_id").agg(pl.col("leader_id").unique()).sort("trace_id")[
-        "leader_id"].to_list() == [[1], [3]]
+        "leader_id"
+    ].to_list() == [[1], [3]]
     assert pieces.filter(trace_id="highd:02:0002:1")["gap"].to_list() == pytest.approx([26.0] * 3)
     tracks = highd.read_tracks(FIXTURE, ["02"])
-    split = extract_following(PairData(pairs=pairs_from_tracks(tracks), source="highd", hz=25.0),
-                              FollowingConfig(min_duration_s=0.16, lane_change="split"))
+    split = extract_following(
+        PairData(pairs=pairs_from_tracks(tracks), source="highd", hz=25.0),
+        FollowingConfig(min_duration_s=0.16, lane_change="split"),
+    )
     three = split.following.filter(follower_id=3)
     assert three["trace_id"].unique().to_list() == ["highd:02:0003:0"]  # the part in lane 5
     assert three["gap"].to_list() == pytest.approx([16.0] * 3)
@@ -180,8 +208,12 @@ def test_empty_selection_names_the_filter():
 
 
 @settings(max_examples=25, deadline=None)
-@given(hz=st.sampled_from([10.0, 12.5, 20.0, 25.0, 30.0]), seconds=st.floats(10.5, 30.0),
-       gap=st.floats(1.0, 80.0), speed=st.floats(6.0, 40.0))
+@given(
+    hz=st.sampled_from([10.0, 12.5, 20.0, 25.0, 30.0]),
+    seconds=st.floats(10.5, 30.0),
+    gap=st.floats(1.0, 80.0),
+    speed=st.floats(6.0, 40.0),
+)
 def test_grid_is_regular_and_headway_is_gap_over_speed(hz, seconds, gap, speed):
     t = np.arange(int(seconds * hz)) / hz
     out = extract(make_pairs(t, hz, gap=gap, ego_v=speed), hz).following
@@ -194,8 +226,9 @@ def test_grid_is_regular_and_headway_is_gap_over_speed(hz, seconds, gap, speed):
 
 def test_row_order_of_the_source_does_not_matter():
     t = np.arange(300) / 25
-    pairs = pl.concat([make_pairs(t, 25.0, ego_a=np.sin(t)),
-                       make_pairs(t, 25.0, follower_id=7, ego_a=np.cos(t))])
+    pairs = pl.concat(
+        [make_pairs(t, 25.0, ego_a=np.sin(t)), make_pairs(t, 25.0, follower_id=7, ego_a=np.cos(t))]
+    )
     ordered = extract(pairs, 25.0).following
     shuffled = extract(pairs.collect().sample(fraction=1.0, shuffle=True, seed=1).lazy(), 25.0)
     assert shuffled.following.equals(ordered)
@@ -205,8 +238,9 @@ def test_row_order_of_the_source_does_not_matter():
 def test_slices_give_the_same_result_as_one_pass(fixture_result, monkeypatch):
     monkeypatch.setattr(following, "CHUNK_ROWS", 7)  # every vehicle in a slice of its own
     tracks = highd.read_tracks(FIXTURE)
-    sliced = extract_following(PairData(pairs=pairs_from_tracks(tracks), source="highd", hz=25.0),
-                               SHORT)
+    sliced = extract_following(
+        PairData(pairs=pairs_from_tracks(tracks), source="highd", hz=25.0), SHORT
+    )
     assert sliced.following.equals(fixture_result.following)
     assert sliced.counts.equals(fixture_result.counts)
 
@@ -248,15 +282,23 @@ def test_windows_cut_long_traces_renumber_steps_and_keep_lags():
     assert second["lead_a_lag2"][0] == whole["lead_a"][248]
     assert out.following.drop("trace_id", "step").equals(whole.head(500).drop("trace_id", "step"))
     counts = {r["filter"]: r for r in out.counts.iter_rows(named=True)}
-    assert counts["max_duration"]["traces_removed"] == -2 and counts["max_duration"]["rows_removed"] == 0
-    assert counts["min_duration"]["traces_removed"] == 1 and counts["min_duration"]["rows_removed"] == 61
+    assert (
+        counts["max_duration"]["traces_removed"] == -2
+        and counts["max_duration"]["rows_removed"] == 0
+    )
+    assert (
+        counts["min_duration"]["traces_removed"] == 1
+        and counts["min_duration"]["rows_removed"] == 61
+    )
 
 
 def test_windows_off_by_default_or_inf_and_too_short_is_an_option_error():
     t = np.arange(1125) / 25
     whole = extract(make_pairs(t, 25.0), 25.0)
     assert whole.following["trace_id"].n_unique() == 1
-    assert extract(make_pairs(t, 25.0), 25.0, max_duration_s=float("inf")).following.equals(whole.following)
+    assert extract(make_pairs(t, 25.0), 25.0, max_duration_s=float("inf")).following.equals(
+        whole.following
+    )
     with pytest.raises(OptionError, match="--max-duration-s"):  # 5-s windows, 10-s minimum
         extract(make_pairs(t, 25.0), 25.0, max_duration_s=5.0)
 
@@ -268,3 +310,10 @@ def test_recordings_in_batches_give_the_same_traces_and_counts(fixture_result, m
     assert batched.following.equals(fixture_result.following)
     assert batched.counts.equals(fixture_result.counts)
 
+
+def test_following_alone_reads_no_tracks_and_gives_the_same_traces(fixture_result):
+    batches = list(ingest_module.read_highd_batches(FIXTURE, keep_tracks=False))
+    assert all(data.tracks is None for data in batches)
+    alone = extract_batches(batches, SHORT)
+    assert alone.following.equals(fixture_result.following)
+    assert alone.counts.equals(fixture_result.counts)

@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from data_adapters import highd
-from data_adapters.errors import DuplicateKeyError, InputError, MissingFileError
+from data_adapters.errors import DtypeError, DuplicateKeyError, InputError, MissingFileError
 from data_adapters.schema import TRACKS
 
 FIXTURE = Path(__file__).parent / "fixtures" / "highd"
@@ -29,8 +29,13 @@ def _row(tracks: pl.DataFrame, rec: str, vehicle: int, frame: int) -> dict:
 
 
 def test_schema_is_tracks_plus_source_columns(tracks):
-    assert dict(tracks.schema) == {**TRACKS, "src_dhw": pl.Float64, "src_thw": pl.Float64,
-                                   "src_ttc": pl.Float64, "direction": pl.Int32}
+    assert dict(tracks.schema) == {
+        **TRACKS,
+        "src_dhw": pl.Float64,
+        "src_thw": pl.Float64,
+        "src_ttc": pl.Float64,
+        "direction": pl.Int32,
+    }
     assert tracks.height == 50 + 60
     assert tracks["recording_id"].unique().sort().to_list() == ["01", "02"]
 
@@ -82,16 +87,24 @@ def test_meta_carries_frame_rate_and_class():
 def _mangle(text: str, edits: list[tuple[int, str]]) -> str:
     for pos, piece in edits:
         at = pos % (len(text) + 1)
-        text = text[:at] + piece + text[at + 1:]
+        text = text[:at] + piece + text[at + 1 :]
     return text
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(edits=st.lists(st.tuples(st.integers(0, 5000),
-                                st.sampled_from(["", ",", "\n", "x", "-", ".", "nan", "inf",
-                                                 "9", "0", " ", "1e999", "Car"])),
-                      min_size=1, max_size=4),
-       kind=st.sampled_from(["tracks", "tracksMeta", "recordingMeta"]))
+@given(
+    edits=st.lists(
+        st.tuples(
+            st.integers(0, 5000),
+            st.sampled_from(
+                ["", ",", "\n", "x", "-", ".", "nan", "inf", "9", "0", " ", "1e999", "Car"]
+            ),
+        ),
+        min_size=1,
+        max_size=4,
+    ),
+    kind=st.sampled_from(["tracks", "tracksMeta", "recordingMeta"]),
+)
 def test_mangled_files_raise_only_input_errors(edits, kind):
     with tempfile.TemporaryDirectory() as tmp:
         for f in FIXTURE.glob("01_*.csv"):
@@ -115,4 +128,19 @@ def test_rows_sorted_by_frame_read_the_same_and_duplicates_still_found(tmp_path)
     assert highd.read_tracks(tmp_path).collect().sort(key).equals(expected)
     pl.concat([by_frame, by_frame.slice(3, 1)]).write_csv(file)
     with pytest.raises(DuplicateKeyError, match="line 52"):
+        highd.read_tracks(tmp_path)
+
+
+def test_without_lateral_columns_the_rest_reads_the_same_and_y_is_not_read(tmp_path):
+    full = highd.read_tracks(FIXTURE).collect()
+    slim = highd.read_tracks(FIXTURE, lateral=False).collect()
+    assert slim.equals(full.drop("y", "width"))
+    for f in FIXTURE.glob("01_*.csv"):
+        shutil.copy(f, tmp_path)
+    file = tmp_path / "01_tracks.csv"
+    pl.read_csv(file).with_columns(pl.col("y").cast(pl.String).replace("25.2", "abc")).write_csv(
+        file
+    )
+    assert highd.read_tracks(tmp_path, lateral=False).collect().height == 50
+    with pytest.raises(DtypeError, match="column 'y'"):
         highd.read_tracks(tmp_path)

@@ -14,35 +14,51 @@ from aa_viz.errors import OptionError
 
 
 def explorer_script() -> Path:
-    """apps/explorer.py of the installed `apps` package (found, not imported: aa_viz never imports apps)."""
+    """apps/explorer.py of the installed `apps` package, beside apps/serve.py that serves it (found,
+    not imported: aa_viz never imports apps)."""
     spec = importlib.util.find_spec("apps")
     folders = list(spec.submodule_search_locations or []) if spec else []
     for folder in folders:
         script = Path(folder) / "explorer.py"
-        if script.is_file():
+        if script.is_file() and script.with_name("serve.py").is_file():
             return script
     raise OptionError(
-        "package 'apps'", "apps/explorer.py is not installed",
+        "package 'apps'",
+        "apps/explorer.py or apps/serve.py is not installed",
         "reinstall aa-viz from its checkout: pip install -e .",
     )
 
 
 def streamlit_command(run: str | None, port: int, host: str) -> list[str]:
-    """The `python -m streamlit run apps/explorer.py ...` command line for `run`."""
+    """The `python apps/serve.py ...` command line for `run`: `streamlit run apps/explorer.py` with
+    these flags, after importing the explorer's modules and filling its caches for `run`."""
     command = [
-        sys.executable, "-m", "streamlit", "run", str(explorer_script()),
-        "--server.address", host, "--server.port", str(port),
-        "--server.headless", "true", "--browser.gatherUsageStats", "false",
+        sys.executable,
+        str(explorer_script().with_name("serve.py")),
+        "--server.address",
+        host,
+        "--server.port",
+        str(port),
+        "--server.headless",
+        "true",
+        "--browser.gatherUsageStats",
+        "false",
     ]
     return [*command, "--", "--run", str(Path(run).resolve())] if run else command
 
 
 def run_app(args: argparse.Namespace) -> int:
     if not 1 <= args.port <= 65535:
-        raise OptionError(f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535")
+        raise OptionError(
+            f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535"
+        )
     if args.run:
         explore.open_run(args.run)
-    print(f"aa-viz app: http://{args.host}:{args.port}  (Ctrl+C stops it)", file=sys.stderr, flush=True)
+    print(
+        f"aa-viz app: http://{args.host}:{args.port}  (Ctrl+C stops it)",
+        file=sys.stderr,
+        flush=True,
+    )
     # Become the server (no child left behind when this process is stopped or killed).
     command = streamlit_command(args.run, args.port, args.host)
     os.execv(command[0], command)
@@ -51,12 +67,21 @@ def run_app(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "app", help="open the Streamlit style explorer on a run (default: the bundled sample)",
+        "app",
+        help="open the Streamlit style explorer on a run (default: the bundled sample)",
         description="Start the Streamlit style explorer (Styles, Traces, Data pages).",
     )
-    parser.add_argument("run", nargs="?", default=None, metavar="RUN",
-                        help="run folder with tags.parquet and trace_styles.parquet (default: the bundled sample)")
+    parser.add_argument(
+        "run",
+        nargs="?",
+        default=None,
+        metavar="RUN",
+        help="run folder with tags.parquet and trace_styles.parquet (default: the bundled sample)",
+    )
     parser.add_argument("--port", type=int, default=8501, help="TCP port [default: 8501]")
-    parser.add_argument("--host", default="127.0.0.1",
-                        help="address to bind; 0.0.0.0 exposes the app to the network [default: 127.0.0.1]")
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to bind; 0.0.0.0 exposes the app to the network [default: 127.0.0.1]",
+    )
     parser.set_defaults(func=run_app)

@@ -5,48 +5,53 @@ from __future__ import annotations
 
 import streamlit as st
 
+from aa_viz import explore
 from aa_viz.config import STYLES
 from aa_viz.explore import ExplorerConfig, TagFilter
 from apps import cached, charts
 
 CFG = ExplorerConfig()
-SUMMARY_COLUMNS = {
-    "n_tags": st.column_config.NumberColumn("actions", format="localized"),
-    "share_of_rows": st.column_config.NumberColumn("of all", format="percent"),
-    "share_double_tagged": st.column_config.NumberColumn("double", format="percent"),
-    "share_braking": st.column_config.NumberColumn("braking", format="percent"),
-    "share_accelerating": st.column_config.NumberColumn("accel.", format="percent"),
-    "accel_mode": st.column_config.NumberColumn("a mode [m/s²]", format="%.2f"),
-    "headway_mode": st.column_config.NumberColumn("headway mode [s]", format="%.2f"),
-}
 path = cached.current_run()
 mtime = cached.stamp(path)
 options = cached.choices(path, mtime)
 
 with st.sidebar:
     st.subheader("Filters")
-    recordings = st.multiselect("Recording", options.recordings, placeholder="all recordings", key="f_rec")
-    classes = st.multiselect("Vehicle class", options.vehicle_classes, placeholder="all classes", key="f_cls")
+    recordings = st.multiselect(
+        "Recording", options.recordings, placeholder="all recordings", key="f_rec"
+    )
+    classes = st.multiselect(
+        "Vehicle class", options.vehicle_classes, placeholder="all classes", key="f_cls"
+    )
     labels = st.multiselect("Trace label", options.labels, placeholder="all labels", key="f_lab")
     lo, hi = float(options.speed_min), float(options.speed_max)
-    speeds = st.slider("Ego speed [m/s]", lo, max(hi, lo + 0.1), (lo, max(hi, lo + 0.1)), step=0.1, key="f_speed")
+    speeds = st.slider(
+        "Ego speed [m/s]", lo, max(hi, lo + 0.1), (lo, max(hi, lo + 0.1)), step=0.1, key="f_speed"
+    )
 
 chosen = TagFilter(
-    recordings=tuple(recordings), vehicle_classes=tuple(classes), labels=tuple(labels),
+    recordings=tuple(recordings),
+    vehicle_classes=tuple(classes),
+    labels=tuple(labels),
     speed_range=None if speeds == (lo, max(hi, lo + 0.1)) else (float(speeds[0]), float(speeds[1])),
 )
 shown = cached.stats(path, mtime, chosen, CFG)
 summary = shown.stats.summary
 
 st.title("Driving styles")
-st.caption(f"{shown.n_rows:,} tagged actions in {shown.n_traces:,} traces pass the filters · run `{path}`")
+st.caption(
+    f"{shown.n_rows:,} tagged actions in {shown.n_traces:,} traces pass the filters · run `{path}`"
+)
 if shown.n_rows == 0:
     st.warning("No tagged action passes these filters; widen them in the sidebar.")
     st.stop()
 for column, row in zip(st.columns(len(STYLES)), summary.iter_rows(named=True), strict=False):
     column.metric(
-        f"{row['style']} actions", f"{row['n_tags']:,}", f"{row['share_of_rows']:.1%} of actions",
-        delta_color="off", delta_arrow="off",
+        f"{row['style']} actions",
+        f"{row['n_tags']:,}",
+        f"{row['share_of_rows']:.1%} of actions",
+        delta_color="off",
+        delta_arrow="off",
     )
 
 left, right = st.columns(2)
@@ -63,4 +68,4 @@ with left:
     st.altair_chart(charts.shares_chart(summary), width="stretch")
 with right:
     st.subheader("Per style")
-    st.dataframe(summary, hide_index=True, width="stretch", column_config=SUMMARY_COLUMNS)
+    st.markdown(explore.summary_markdown(summary))
