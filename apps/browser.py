@@ -93,8 +93,10 @@ def wait_idle(page, timeout_ms: float = 30_000) -> None:
 
 
 def wait_charts(page, count: int, timeout_ms: float = 30_000) -> None:
-    """Wait until at least `count` Vega-Lite charts have drawn (a canvas or svg inside vega-embed)."""
+    """Wait until at least `count` charts have drawn: Vega-Lite ones (a canvas or svg inside
+    vega-embed) or the Styles page's inline SVG ones (apps.svg_charts)."""
     page.wait_for_function(
-        f"() => document.querySelectorAll('.vega-embed canvas, .vega-embed svg.marks').length >= {count}",
+        "() => document.querySelectorAll('.vega-embed canvas, .vega-embed svg.marks, svg.aa-chart')"
+        f".length >= {count}",
         timeout=timeout_ms,
     )

@@ -1,4 +1,4 @@
-"""Altair charts of the explorer, drawn from small binned tables (never raw rows), in the one
+"""Altair charts of the explorer's Traces page, drawn from small tables (never raw rows), in the one
 style palette of `aa_viz.palette` so a style has the same colour on every page."""
 
 from __future__ import annotations
@@ -15,46 +15,6 @@ STYLE_SCALE = alt.Scale(domain=list(STYLES), range=[STYLE_COLORS[s] for s in STY
 TARGET_HEADWAYS = {"aggressive": 1.0, "normal": 1.5, "conservative": 1.8}
 SERIES_SCALE = alt.Scale(domain=["ego", "lead"], range=[SERIES_COLORS[0], SERIES_COLORS[1]])
 TIME = alt.Scale(zero=False, nice=False)
-
-
-def pdf_chart(pdf: pl.DataFrame, x_title: str, height: int = 260) -> alt.Chart:
-    """Overlaid per-style PDFs (style, bin_center, density) as lines, like the paper's Fig. 3."""
-    return (
-        alt.Chart(pdf.select("style", "bin_center", "density"), height=height)
-        .mark_line(interpolate="step-after", strokeWidth=2)
-        .encode(
-            x=alt.X("bin_center:Q", title=x_title),
-            y=alt.Y("density:Q", title="PDF"),
-            color=alt.Color("style:N", scale=STYLE_SCALE, title="style"),
-            tooltip=[
-                "style",
-                alt.Tooltip("bin_center:Q", format=".2f"),
-                alt.Tooltip("density:Q", format=".3f"),
-            ],
-        )
-    )
-
-
-def shares_chart(summary: pl.DataFrame, height: int = 220) -> alt.Chart:
-    """Braking and accelerating shares of each style's actions, as grouped bars."""
-    long = summary.select(
-        "style", braking="share_braking", accelerating="share_accelerating"
-    ).unpivot(
-        index="style",
-        variable_name="action",
-        value_name="share",
-    )
-    return (
-        alt.Chart(long, height=height)
-        .mark_bar()
-        .encode(
-            x=alt.X("action:N", title=None, axis=alt.Axis(labelAngle=0)),
-            xOffset=alt.XOffset("style:N", sort=list(STYLES)),
-            y=alt.Y("share:Q", title="share of the style's actions", axis=alt.Axis(format="%")),
-            color=alt.Color("style:N", scale=STYLE_SCALE, title="style"),
-            tooltip=["style", "action", alt.Tooltip("share:Q", format=".1%")],
-        )
-    )
 
 
 def trace_chart(
@@ -144,11 +104,3 @@ def target_headways() -> alt.Chart:
         .encode(y="headway:Q", color=alt.Color("style:N", scale=STYLE_SCALE, legend=None))
     )
 
-
-def sample_charts() -> list[alt.Chart]:
-    """One chart of each kind the Styles page draws, on one-row tables (the server's warm-up)."""
-    pdf = pl.DataFrame({"style": [STYLES[0]], "bin_center": [0.0], "density": [1.0]})
-    summary = pl.DataFrame(
-        {"style": [STYLES[0]], "share_braking": [0.5], "share_accelerating": [0.5]}
-    )
-    return [pdf_chart(pdf, "x"), shares_chart(summary)]

@@ -28,19 +28,15 @@ def _quiet() -> Iterator[None]:
 
 
 def warm_up(script_args: list[str]) -> str:
-    """Import the explorer's modules, build each chart kind once (altair sets up its schema
-    machinery on first use), fill the run's caches, and build the module table of `inspect`
+    """Import the explorer's modules, fill the run's caches, and build the module table of `inspect`
     (Streamlit's first element in a process inspects the call stack); one line of times [s]."""
     start = time.perf_counter()
-    import pyarrow  # noqa: F401  (chart data travel to the browser as Arrow)
+    import pyarrow  # noqa: F401  (tables travel to the browser as Arrow)
 
     with _quiet():
-        from apps import cached, charts  # streamlit, polars, altair, aa_viz
+        from apps import cached  # streamlit, polars, aa_viz
 
-        imported = time.perf_counter()
-        for chart in charts.sample_charts():
-            chart.to_dict()
-        stages = {"imports": imported - start, "charts": time.perf_counter() - imported}
+        stages = {"imports": time.perf_counter() - start}
         try:
             stages |= cached.warm(cached.run_argument(script_args))
         except Exception as err:  # only time is lost: the page shows the same error and its fix

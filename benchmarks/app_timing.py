@@ -5,8 +5,9 @@ filter change against the same change after Streamlit's caches are cleared (an a
 The server is started as `aa-viz app RUN` starts it (apps/serve.py: imports and the Styles page's
 caches before serving); "server start" is from launch until it answers its health check. The
 first full render is from navigating a fresh browser to the served page until the caption, the
-three charts and the per-style table are drawn and the script has finished; it is measured on
---repeat freshly started servers (median, then each), with the stages inside it.
+three charts, the per-style table, the metrics and the sidebar filters are drawn and the script has
+finished; it is measured on --repeat freshly started servers (median, then each), with the
+stages inside it.
 
 Usage: .venv/bin/python benchmarks/app_timing.py [--rows N] [--traces K] [--keep DIR] [--repeat R]"""
 
@@ -137,9 +138,20 @@ def caption(page) -> str:
     return page.get_by_text("tagged actions in").inner_text()
 
 
+# What the Styles page draws besides its charts and table: (test id, how many).
+WIDGETS = (("stMetricValue", 3), ("stMultiSelect", 3), ("stSlider", 1))
+
+
+def wait_widgets(page, timeout_ms: float) -> None:
+    """Wait until the page's metrics and sidebar filters are drawn (not loading placeholders)."""
+    checks = " && ".join(f"document.querySelectorAll('[data-testid={tid}]').length >= {n}" for tid, n in WIDGETS)
+    page.wait_for_function(f"() => {checks}", timeout=timeout_ms)
+
+
 def first_render(page, url: str) -> dict[str, float]:
     """[s] from navigating to `url` until the Styles page shows its caption, until it has drawn its
-    three charts, and until its table is drawn too and the script has finished (full)."""
+    three charts, and until its table, metrics and sidebar filters are drawn too and the script has
+    finished (full)."""
     start = time.perf_counter()
     page.goto(url)
     page.get_by_text("tagged actions in").wait_for(timeout=120_000)
@@ -147,6 +159,7 @@ def first_render(page, url: str) -> dict[str, float]:
     wait_charts(page, 3, 120_000)
     stages["to charts"] = time.perf_counter() - start
     page.locator(TABLE).first.wait_for(timeout=120_000)
+    wait_widgets(page, 120_000)
     wait_idle(page, 120_000)
     stages["full"] = time.perf_counter() - start
     return stages

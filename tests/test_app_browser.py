@@ -25,13 +25,13 @@ def test_filter_and_trace_pick_in_chromium(tmp_path):
         page.goto(url)
         page.get_by_text("10 tagged actions in 3 traces").wait_for(timeout=60_000)
         wait_charts(page, 3)
-        assert page.get_by_test_id("stMetricValue").all_inner_texts() == ["3", "5", "3"]
+        expect(page.get_by_test_id("stMetricValue")).to_have_text(["3", "5", "3"])
 
         pick(page, "stMultiSelect", "Recording", "02")
         page.get_by_text("3 tagged actions in 1 traces").wait_for()
         wait_idle(page)
         wait_charts(page, 3)
-        assert page.get_by_test_id("stMetricValue").all_inner_texts() == ["0", "2", "1"]
+        expect(page.get_by_test_id("stMetricValue")).to_have_text(["0", "2", "1"])
         page.screenshot(path=tmp_path / "styles.png", full_page=True)
 
         page.get_by_role("link", name="Traces").click()

@@ -8,7 +8,7 @@ import streamlit as st
 from aa_viz import explore
 from aa_viz.config import STYLES
 from aa_viz.explore import ExplorerConfig, TagFilter
-from apps import cached, charts
+from apps import cached, svg_charts
 
 CFG = ExplorerConfig()
 path = cached.current_run()
@@ -54,18 +54,21 @@ for column, row in zip(st.columns(len(STYLES)), summary.iter_rows(named=True), s
         delta_arrow="off",
     )
 
+modes = {row["style"]: row for row in summary.iter_rows(named=True)}
 left, right = st.columns(2)
 with left:
     st.subheader("Acceleration")
-    st.altair_chart(charts.pdf_chart(shown.stats.accel_pdf, "acceleration [m/s²]"), width="stretch")
+    accel_modes = {style: row["accel_mode"] for style, row in modes.items()}
+    st.markdown(svg_charts.pdf_svg(shown.stats.accel_pdf, accel_modes, "acceleration [m/s²]"), unsafe_allow_html=True)
 with right:
     st.subheader("Headway")
-    st.altair_chart(charts.pdf_chart(shown.stats.headway_pdf, "headway [s]"), width="stretch")
+    headway_modes = {style: row["headway_mode"] for style, row in modes.items()}
+    st.markdown(svg_charts.pdf_svg(shown.stats.headway_pdf, headway_modes, "headway [s]"), unsafe_allow_html=True)
 
 left, right = st.columns([2, 3])
 with left:
     st.subheader("Braking and accelerating")
-    st.altair_chart(charts.shares_chart(summary), width="stretch")
+    st.markdown(svg_charts.shares_svg(summary), unsafe_allow_html=True)
 with right:
     st.subheader("Per style")
     st.markdown(explore.summary_markdown(summary))
