@@ -82,6 +82,7 @@ class BatchedCarFollowingEnv:
         self.traces, self.regressor, self.n, self.cfg = traces, regressor.eval(), n_envs, cfg
         self.leader = leader_features(traces, slice(None))  # lags missing at a trace's start filled
         self.reward_cfg = reward_cfg or agent_reward_config(cfg)
+        self.violation_cfg = RewardConfig(omega=cfg.omega)  # what is reported: below omega itself
         self.limit = cfg.max_delta_a
         zeros = torch.zeros(n_envs, dtype=torch.float64)
         self.trace = torch.zeros(n_envs, dtype=torch.long)
@@ -143,7 +144,7 @@ class BatchedCarFollowingEnv:
         _, theta = self._headway(self.k, self.ego_x, self.ego_v)
         self.psi[which] = cost(theta, self.reward_cfg)[which]
         self.recovered[which] = self.psi[which] == 0.0
-        self.reached_omega[which] = (theta >= self.cfg.omega)[which]
+        self.reached_omega[which] = cost(theta, self.violation_cfg)[which] == 0.0
         self.done[which] = False
         return self.observe()
 
@@ -179,7 +180,7 @@ class BatchedCarFollowingEnv:
 
         self.ego_x, self.ego_v, self.prev_a = keep(x, self.ego_x), keep(v, self.ego_v), keep(a, self.prev_a)
         self.k, self.psi = keep(k, self.k), keep(c, self.psi)
-        violation = torch.where(collided, 1.0, (theta < cfg.omega).to(torch.float64))
+        violation = torch.where(collided, 1.0, cost(theta, self.violation_cfg))
         avoidable = torch.where(self.recovered | collided, c, 0.0)
         avoidable_violation = torch.where(self.reached_omega | collided, violation, 0.0)
         self.recovered = self.recovered | (active & (c == 0.0))

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from aa_viz.config import STYLES
 from aa_viz.palette import CONTROLLER_COLORS, LEAD_COLOR, STYLE_COLORS
 from aa_viz.rewards import RewardConfig, comfort, human_similarity
+from aa_viz.styles import pdf_support
 
 RC = {
     "figure.dpi": 110,
@@ -58,9 +59,8 @@ def _pdf_panel(ax, pdf: pl.DataFrame, xlabel: str, modes: dict[str, float] | Non
         ax.plot(part["bin_center"].to_numpy(), part["density"].to_numpy(), color=STYLE_COLORS[s], label=s)
         if modes and modes.get(s) is not None:
             ax.axvline(modes[s], color=STYLE_COLORS[s], ls=":", lw=1)
-    support = pdf.filter(pl.col("density") > 1e-3 * pdf["density"].max())
-    if support.height:
-        ax.set_xlim(support["bin_left"].min(), support["bin_right"].max())
+    if (limits := pdf_support(pdf)) is not None:
+        ax.set_xlim(*limits)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("probability density")
     ax.legend()

@@ -311,6 +311,16 @@ def _pdf(tags: pl.LazyFrame, column: str, edges: np.ndarray) -> pl.LazyFrame:
     )
 
 
+def pdf_support(pdf: pl.DataFrame, share: float = 1e-3) -> tuple[float, float] | None:
+    """[lo, hi] of the bins whose density exceeds `share` of the table's peak (where the PDFs are
+    worth drawing), or None when no bin does (an empty table)."""
+    peak = pdf["density"].max()
+    support = pdf.filter(pl.col("density") > share * (peak or 0.0))
+    if support.is_empty():
+        return None
+    return float(support["bin_left"].min()), float(support["bin_right"].max())
+
+
 def _mode(pdf: pl.DataFrame, name: str) -> pl.DataFrame:
     """Per style, the centre of the densest bin (the lowest on ties; null for a style with no tags)."""
     return pdf.filter(pl.col("density") > 0).group_by("style").agg(

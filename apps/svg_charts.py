@@ -11,6 +11,7 @@ import polars as pl
 
 from aa_viz.config import STYLES
 from aa_viz.palette import STYLE_COLORS
+from aa_viz.styles import pdf_support
 
 CHART_CLASS = "aa-chart"  # every chart's <svg> carries it (the browser tests count them)
 
@@ -87,13 +88,12 @@ def _svg(frame: Frame, parts: list[str], title: str) -> str:
 
 def pdf_svg(pdf: pl.DataFrame, modes: dict[str, float], x_title: str, frame: Frame = Frame()) -> str:
     """Overlaid per-style PDFs (style, bin_left, bin_right, density) as steps, dotted at each style's
-    mode, x limited to where any density exceeds 0.1 % of the peak (like the report's figure)."""
-    peak = float(pdf["density"].max() or 0.0)
-    support = pdf.filter(pl.col("density") > 1e-3 * peak)
-    if support.is_empty():
+    mode, x limited to aa_viz.styles.pdf_support (as the report's figure)."""
+    limits = pdf_support(pdf)
+    if limits is None:
         return _svg(frame, _axes(frame, [], [], x_title, "PDF"), f"{x_title}: no data")
-    lo, hi = float(support["bin_left"].min()), float(support["bin_right"].max())
-    top = peak * 1.05
+    lo, hi = limits
+    top = float(pdf["density"].max()) * 1.05
     parts = _axes(
         frame,
         [(frame.x(v, lo, hi), _label(v, "g")) for v in nice_ticks(lo, hi)],

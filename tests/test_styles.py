@@ -360,3 +360,10 @@ def test_classify_command_reports_user_errors_in_one_line(tmp_path, capsys):
     assert cli.main(["classify", str(run.path), "--styles-horizon", "-1"]) == 2
     assert "horizon" in capsys.readouterr().err
     assert not run.has("tags")
+
+
+def test_pdf_support_is_where_densities_exceed_a_thousandth_of_the_peak():
+    pdf = pl.DataFrame({"style": ["normal"] * 4, "bin_left": [0.0, 0.5, 1.0, 1.5], "bin_right": [0.5, 1.0, 1.5, 2.0],
+                        "density": [0.0005, 2.0, 0.01, 0.001]})
+    assert styles.pdf_support(pdf) == (0.5, 1.5)  # 0.001 is not above 2.0 / 1000 = 0.002, 0.01 is
+    assert styles.pdf_support(pdf.clear()) is None
