@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from aa_viz.errors import OptionError
+from data_adapters.schema import STYLES
 
-STYLES = ("aggressive", "normal", "conservative")
 Profile = Literal["quick", "paper"]
 
 
@@ -72,7 +72,9 @@ class StylesConfig:
             if not getattr(self, name) >= 0.0:
                 raise OptionError(f"option {name}", "must be >= 0", "give a non-negative dead band")
         if not self.horizon > 0.0:
-            raise OptionError("option horizon", "must be > 0", "give the anticipation horizon in seconds")
+            raise OptionError(
+                "option horizon", "must be > 0", "give the anticipation horizon in seconds"
+            )
 
 
 @dataclass(frozen=True)
@@ -86,10 +88,13 @@ class TraceLabelConfig:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_share <= 1.0:
-            raise OptionError("option min_share", f"{self.min_share} is not in [0, 1]", "give a share from 0 to 1")
+            raise OptionError(
+                "option min_share", f"{self.min_share} is not in [0, 1]", "give a share from 0 to 1"
+            )
         if sorted(self.tie_break) != sorted(STYLES):
             raise OptionError(
-                "option tie_break", f"{','.join(self.tie_break)!r} is not an order of the three styles",
+                "option tie_break",
+                f"{','.join(self.tie_break)!r} is not an order of the three styles",
                 f"list each of {', '.join(STYLES)} once, e.g. normal,conservative,aggressive",
             )
 
@@ -137,7 +142,9 @@ QUICK_REGRESSOR = {"max_epochs": 8, "max_train_rows": 12_000, "lr": 1e-3}
 def regressor_preset(style: str, profile: Profile = "paper") -> RegressorConfig:
     """Table I config of `style`; with profile "quick" the QUICK_REGRESSOR changes applied."""
     if style not in REGRESSOR_PRESETS:
-        raise OptionError(f"style {style!r}", "is not a driving style", f"use one of: {', '.join(STYLES)}")
+        raise OptionError(
+            f"style {style!r}", "is not a driving style", f"use one of: {', '.join(STYLES)}"
+        )
     cfg = REGRESSOR_PRESETS[style]
     return dataclasses.replace(cfg, **QUICK_REGRESSOR) if profile == "quick" else cfg
 
@@ -279,9 +286,12 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
     "quick": (
         SACConfig(buffer_size=200_000, random_episodes=40, lambda_lr=0.1),
-        EnvConfig(limit_start_episode=40, limit_ramp_episodes=100, episode_steps=250, cost_margin=0.05),
-        AgentTrainingConfig(episodes=600, eval_every=100, checkpoint_every=100,
-                            ego_drl_styles=("aggressive",)),
+        EnvConfig(
+            limit_start_episode=40, limit_ramp_episodes=100, episode_steps=250, cost_margin=0.05
+        ),
+        AgentTrainingConfig(
+            episodes=600, eval_every=100, checkpoint_every=100, ego_drl_styles=("aggressive",)
+        ),
     ),
 }
 
@@ -292,7 +302,8 @@ def replace(cfg: Any, **changes: Any) -> Any:
     for key in changes:
         if key not in names:
             raise OptionError(
-                f"option {key!r}", f"is not a field of {type(cfg).__name__}",
+                f"option {key!r}",
+                f"is not a field of {type(cfg).__name__}",
                 f"use one of: {', '.join(sorted(names))}",
             )
     return dataclasses.replace(cfg, **changes)

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,7 +16,6 @@ from pathlib import Path
 
 import polars as pl
 
-from aa_viz.agents.train import train_agents
 from aa_viz.config import (
     AGENT_PROFILES,
     STYLES,
@@ -24,14 +25,17 @@ from aa_viz.config import (
     TraceLabelConfig,
     regressor_preset,
 )
+from aa_viz.control.agent_evaluation import evaluate_run
+from aa_viz.control.pool import train_agents
+from aa_viz.data.ingest import SOURCES, ingest
+from aa_viz.data.splits import ensure_splits
 from aa_viz.errors import OptionError
-from aa_viz.evaluate_agents import evaluate_run
-from aa_viz.ingest import SOURCES, ingest
-from aa_viz.predictors import FIT_FILES, fit_baselines, train_regressors
-from aa_viz.recording import RecordingConfig, record_run, training_recorder
+from aa_viz.predictors.style_predictors import FIT_FILES, fit_baselines, train_regressors
 from aa_viz.runs import Run
-from aa_viz.splits import ensure_splits
-from aa_viz.styles import classify_run
+from aa_viz.sinks.rollout_recording import RecordingConfig
+from aa_viz.sinks.run_recording import record_run
+from aa_viz.sinks.training_recording import training_recorder
+from aa_viz.styles.run_classification import classify_run
 
 DEMO = "demo"
 """manifest command of the pipeline's own entries (its start, and its end with the step times)."""
@@ -69,13 +73,22 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
-            raise OptionError(f"option --source {self.source!r}", "is not a source", f"use one of {', '.join(SOURCES)}")
+            raise OptionError(
+                f"option --source {self.source!r}",
+                "is not a source",
+                f"use one of {', '.join(SOURCES)}",
+            )
         for name in ("max_traces", "regressor_epochs", "agent_episodes", "calibration_generations"):
             if getattr(self, name) < 0:
-                raise OptionError(f"option {name}", "must be >= 0", "give 0 for the profile's value or a count")
+                raise OptionError(
+                    f"option {name}", "must be >= 0", "give 0 for the profile's value or a count"
+                )
         if 0 < self.max_traces < MIN_TRACES:
-            raise OptionError(f"option max_traces {self.max_traces}", f"keeps fewer than {MIN_TRACES} traces",
-                              f"give 0 (all) or at least {MIN_TRACES}, so that every split gets a trace")
+            raise OptionError(
+                f"option max_traces {self.max_traces}",
+                f"keeps fewer than {MIN_TRACES} traces",
+                f"give 0 (all) or at least {MIN_TRACES}, so that every split gets a trace",
+            )
         if self.record_traces < 1:
             raise OptionError("option record_traces", "must be >= 1", "record at least one trace")
 
@@ -110,8 +123,12 @@ def _subset(run: Run, max_traces: int) -> None:
     keep = ids.gather_every(max(1, ids.len() // max_traces)).head(max_traces)
     following = run.read("following").filter(pl.col("trace_id").is_in(keep.implode()))
     run.write_table("following", following)
-    run.record_step("subset", {"max_traces": max_traces}, counts={"traces": keep.len(), "rows": following.height},
-                    outputs=["following.parquet"])
+    run.record_step(
+        "subset",
+        {"max_traces": max_traces},
+        counts={"traces": keep.len(), "rows": following.height},
+        outputs=["following.parquet"],
+    )
 
 
 def step_ingest(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
@@ -137,9 +154,15 @@ def step_fit(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> lis
 
 def regressor_configs(cfg: PipelineConfig) -> dict:
     """Each style's RegressorConfig: the profile's preset with the pipeline's seed and epoch cap."""
-    configs = {style: dataclasses.replace(regressor_preset(style, cfg.profile), seed=cfg.seed) for style in STYLES}
+    configs = {
+        style: dataclasses.replace(regressor_preset(style, cfg.profile), seed=cfg.seed)
+        for style in STYLES
+    }
     if cfg.regressor_epochs:
-        configs = {s: dataclasses.replace(c, max_epochs=min(c.max_epochs, cfg.regressor_epochs)) for s, c in configs.items()}
+        configs = {
+            s: dataclasses.replace(c, max_epochs=min(c.max_epochs, cfg.regressor_epochs))
+            for s, c in configs.items()
+        }
     return configs
 
 
@@ -159,18 +182,34 @@ def agent_configs(cfg: PipelineConfig) -> tuple:
     n = cfg.agent_episodes
     if n:
         sac = dataclasses.replace(sac, random_episodes=min(sac.random_episodes, n // 2))
-        env = dataclasses.replace(env, limit_start_episode=min(env.limit_start_episode, n // 2),
-                                  limit_ramp_episodes=min(env.limit_ramp_episodes, n // 4))
-        train = dataclasses.replace(train, episodes=n, n_envs=min(train.n_envs, max(1, n // 4)),
-                                    eval_every=min(train.eval_every, max(1, n // 2)),
-                                    checkpoint_every=min(train.checkpoint_every, n))
+        env = dataclasses.replace(
+            env,
+            limit_start_episode=min(env.limit_start_episode, n // 2),
+            limit_ramp_episodes=min(env.limit_ramp_episodes, n // 4),
+        )
+        train = dataclasses.replace(
+            train,
+            episodes=n,
+            n_envs=min(train.n_envs, max(1, n // 4)),
+            eval_every=min(train.eval_every, max(1, n // 2)),
+            checkpoint_every=min(train.checkpoint_every, n),
+        )
     return sac, env, train
 
 
 def step_train_agents(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
     sac, env, train = agent_configs(cfg)
-    train_agents(run, list(STYLES), sac, env, train, profile=cfg.profile, resume=resume, progress=progress,
-                 recorder_for=functools.partial(training_recorder, run))
+    train_agents(
+        run,
+        list(STYLES),
+        sac,
+        env,
+        train,
+        profile=cfg.profile,
+        resume=resume,
+        progress=progress,
+        recorder_for=functools.partial(training_recorder, run),
+    )
     return ["training_metrics.parquet", "agents/", *_relative(run, "recordings/training_*.rrd")]
 
 
@@ -207,8 +246,11 @@ def prepare(out: Path, resume: bool) -> Run:
     if resume or not out.exists() or not any(out.iterdir()):
         return Run.create(out)
     if not any(step.get("command") == DEMO for step in Run(out).manifest().get("steps", [])):
-        raise OptionError(f"--out {out}", "is a non-empty folder that no demo wrote",
-                          "give a new folder, or remove this one yourself")
+        raise OptionError(
+            f"--out {out}",
+            "is a non-empty folder that no demo wrote",
+            "give a new folder, or remove this one yourself",
+        )
     shutil.rmtree(out)
     return Run.create(out)
 
@@ -218,7 +260,9 @@ def _say(progress: bool, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
-def _timed(name: str, index: int, total: int, action: Callable[[], list[str] | str], progress: bool) -> StepResult:
+def _timed(
+    name: str, index: int, total: int, action: Callable[[], list[str] | str], progress: bool
+) -> StepResult:
     _say(progress, f"[{index}/{total}] {name} ...")
     start = time.perf_counter()
     outcome = action()
@@ -229,8 +273,11 @@ def _timed(name: str, index: int, total: int, action: Callable[[], list[str] | s
 
 
 def run_pipeline(
-    out: str | Path, cfg: PipelineConfig = PipelineConfig(), report: Callable[[Run], Path] | None = None,
-    resume: bool = False, progress: bool = True,
+    out: str | Path,
+    cfg: PipelineConfig = PipelineConfig(),
+    report: Callable[[Run], Path] | None = None,
+    resume: bool = False,
+    progress: bool = True,
 ) -> PipelineResult:
     """Run every step of STEPS, then `report(run)` (e.g. gallery.report.build; None skips it), into
     `out`, printing a line per step with its wall time to stderr when `progress`. Each step records
@@ -238,18 +285,29 @@ def run_pipeline(
     with `resume` those are kept and skipped, and agents continue from their checkpoints."""
     start = time.perf_counter()
     run = prepare(Path(out), resume)
-    finished = {step.get("command") for step in run.manifest().get("steps", [])} if resume else set()
+    finished = (
+        {step.get("command") for step in run.manifest().get("steps", [])} if resume else set()
+    )
     run.record_step(DEMO, cfg, extra={"status": "started", "resume": resume})
     total, results = len(STEPS) + 1, []
     for index, (name, step) in enumerate(STEPS, start=1):
         if name in finished:
             results.append(_timed(name, index, total, lambda: "kept", progress))
             continue
-        results.append(_timed(name, index, total, lambda step=step: step(run, cfg, progress, resume), progress))
+        results.append(
+            _timed(name, index, total, lambda step=step: step(run, cfg, progress, resume), progress)
+        )
     results.append(_timed(REPORT, total, total, lambda: _report(run, report), progress))
     seconds = time.perf_counter() - start
-    run.record_step(DEMO, cfg, extra={"status": "finished", "seconds": seconds,
-                                      "steps": {r.name: {"status": r.status, "seconds": r.seconds} for r in results}})
+    run.record_step(
+        DEMO,
+        cfg,
+        extra={
+            "status": "finished",
+            "seconds": seconds,
+            "steps": {r.name: {"status": r.status, "seconds": r.seconds} for r in results},
+        },
+    )
     return PipelineResult(run, tuple(results), seconds)
 
 
@@ -259,3 +317,26 @@ def _report(run: Run, report: Callable[[Run], Path] | None) -> list[str] | str:
     path = report(run)
     run.record_step(REPORT, outputs=[str(path)])
     return [str(path.relative_to(run.path)) if path.is_relative_to(run.path) else str(path)]
+
+
+def cache_home() -> Path:
+    """aa-viz's per-user cache folder: $XDG_CACHE_HOME/aa-viz, else ~/.cache/aa-viz."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "aa-viz"
+
+
+def sample_run(folder: str | Path | None = None) -> Run:
+    """The bundled sample, ingested and classified once into `folder` (default the user cache)."""
+    target = Path(folder) if folder is not None else cache_home() / "sample-run"
+    if (target / "tags.parquet").is_file() and (target / "trace_styles.parquet").is_file():
+        return Run.open(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    building = Path(tempfile.mkdtemp(prefix=".sample-run.", dir=target.parent))
+    try:
+        run = ingest(source="sample", out=building)
+        classify_run(run)
+        shutil.rmtree(target, ignore_errors=True)
+        os.replace(building, target)
+    finally:
+        shutil.rmtree(building, ignore_errors=True)
+    return Run.open(target)

@@ -57,7 +57,10 @@ def git_commit() -> str | None:
     """The repository's HEAD commit, or None outside a git checkout."""
     try:
         res = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
             cwd=Path(__file__).resolve().parent,
         )
     except (OSError, subprocess.SubprocessError):
@@ -82,7 +85,8 @@ class Run:
         run = cls(path)
         if not run.path.is_dir():
             raise RunError(
-                f"run folder {str(path)!r}", "does not exist",
+                f"run folder {str(path)!r}",
+                "does not exist",
                 "give a folder written by `aa-viz ingest` (e.g. runs/NAME) or run ingest first",
             )
         return run
@@ -110,7 +114,9 @@ class Run:
         if not path.is_file():
             producer = TABLE_PRODUCERS.get(name, "an earlier command")
             raise RunError(
-                f"{path}", f"missing (needed by {needed_by})", f"run `{producer}` on this run first",
+                f"{path}",
+                f"missing (needed by {needed_by})",
+                f"run `{producer}` on this run first",
             )
         return pl.scan_parquet(path)
 
@@ -118,12 +124,28 @@ class Run:
         return self.scan(name, needed_by).collect()
 
     # --- other artefacts -----------------------------------------------------------------
+    def table_sizes(self) -> pl.DataFrame:
+        """One row per Parquet table in the run: table, rows, traces (distinct trace_id, or null)."""
+        rows = []
+        for path in sorted(self.path.glob("*.parquet")):
+            frame = pl.scan_parquet(path)
+            has_trace = "trace_id" in frame.collect_schema().names()
+            traces = pl.col("trace_id").n_unique() if has_trace else pl.lit(None)
+            sizes = frame.select(rows=pl.len(), traces=traces).collect()
+            rows.append(
+                {"table": path.stem, "rows": sizes["rows"][0], "traces": sizes["traces"][0]}
+            )
+        schema = {"table": pl.String, "rows": pl.Int64, "traces": pl.Int64}
+        return pl.DataFrame(rows, schema=schema)
+
     def subdir(self, name: str) -> Path:
         path = self.path / name
         path.mkdir(parents=True, exist_ok=True)
         return path
 
-    def write_figure(self, fig: Any, name: str, formats: tuple[str, ...] = ("png", "pdf")) -> list[Path]:
+    def write_figure(
+        self, fig: Any, name: str, formats: tuple[str, ...] = ("png", "pdf")
+    ) -> list[Path]:
         """Save a matplotlib figure as `figures/<name>.<fmt>` (atomically, each format) and close it."""
         import matplotlib.pyplot as plt
 

@@ -1,4 +1,4 @@
-"""Streamlit cache wrappers around `aa_viz.explore` for the explorer's pages, keyed on the run
+"""Streamlit cache wrappers around `aa_viz.sinks.explorer` for the explorer's pages, keyed on the run
 path, the tags file's modification time and frozen configs; `warm` fills them before serving."""
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ from pathlib import Path
 import polars as pl
 import streamlit as st
 
-from aa_viz import explore
-from aa_viz.explore import ExplorerConfig, FilterChoices, StyleView, TagFilter
+from aa_viz import pipeline
+from aa_viz.sinks import explorer
+from aa_viz.sinks.explorer import ExplorerConfig, FilterChoices, StyleView, TagFilter
 
 RUN_KEY = "explorer_run"
 
@@ -27,7 +28,7 @@ def resolve_run(text: str) -> str:
     """The run folder to show, absolute: `text`, or the bundled sample when it is empty
     (InputError if it is not a classified run)."""
     path = text.strip() or sample_run_path()
-    explore.open_run(path)
+    explorer.open_run(path)
     return str(Path(path).resolve())
 
 
@@ -43,30 +44,30 @@ def stamp(path: str) -> int:
 
 @st.cache_resource(show_spinner="Building the bundled sample run (first start only)…")
 def sample_run_path() -> str:
-    return str(explore.sample_run().path)
+    return str(pipeline.sample_run().path)
 
 
 @st.cache_resource(show_spinner="Loading tags…", max_entries=2)
 def _view(path: str, mtime_ns: int) -> pl.DataFrame:
     # A resource, not data: the table is shared as is (millions of rows are never copied).
-    return explore.load_view(path)
+    return explorer.load_view(path)
 
 
 @st.cache_data(max_entries=8)
 def choices(path: str, mtime_ns: int) -> FilterChoices:
-    return explore.filter_choices(_view(path, mtime_ns))
+    return explorer.filter_choices(_view(path, mtime_ns))
 
 
 @st.cache_data(max_entries=64, show_spinner="Binning…")
 def stats(path: str, mtime_ns: int, chosen: TagFilter, cfg: ExplorerConfig) -> StyleView:
-    return explore.style_view(_view(path, mtime_ns), chosen, cfg)
+    return explorer.style_view(_view(path, mtime_ns), chosen, cfg)
 
 
 @st.cache_data(max_entries=64)
 def traces(
     path: str, mtime_ns: int, search: str, labels: tuple[str, ...], limit: int
 ) -> pl.DataFrame:
-    return explore.find_traces(path, search, labels, limit)
+    return explorer.find_traces(path, search, labels, limit)
 
 
 @st.cache_data(max_entries=32)
@@ -74,8 +75,8 @@ def trace(
     path: str, mtime_ns: int, trace_id: str, cfg: ExplorerConfig
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
     """(series, bands) of one trace."""
-    rows = explore.trace_rows(path, trace_id)
-    return explore.trace_series(rows, cfg), explore.tag_bands(rows)
+    rows = explorer.trace_rows(path, trace_id)
+    return explorer.trace_series(rows, cfg), explorer.tag_bands(rows)
 
 
 def warm(text: str) -> dict[str, float]:

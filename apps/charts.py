@@ -7,7 +7,7 @@ import altair as alt
 import polars as pl
 
 from aa_viz.config import STYLES
-from aa_viz.palette import SERIES_COLORS, STYLE_COLORS
+from aa_viz.sinks.palette import SERIES_COLORS, STYLE_COLORS
 
 STYLE_SCALE = alt.Scale(domain=list(STYLES), range=[STYLE_COLORS[s] for s in STYLES])
 # [s] the headway each style aims for: 1 s or below, about 1.5 s, 1.8 s and above (Sec. III-A,
@@ -103,4 +103,3 @@ def target_headways() -> alt.Chart:
         .mark_rule(strokeDash=[4, 3], opacity=0.8)
         .encode(y="headway:Q", color=alt.Color("style:N", scale=STYLE_SCALE, legend=None))
     )
-

@@ -12,8 +12,8 @@ import numpy as np
 import polars as pl
 import viser
 
-from aa_viz.palette import hex_to_rgb
-from aa_viz.scene import LEAD, Scene, group_color
+from aa_viz.sinks.palette import hex_to_rgb
+from aa_viz.sinks.scene import LEAD, Scene, group_color
 from data_adapters.errors import InputError
 
 HOST = "127.0.0.1"
@@ -32,7 +32,9 @@ class Replay:
         self.scene = scene
         self.xy, self.group, self.frames = scene.positions()
         self.vehicles = scene.vehicles()
-        self.times = scene.boxes.group_by("frame").agg(pl.col("t").first()).sort("frame")["t"].to_numpy()
+        self.times = (
+            scene.boxes.group_by("frame").agg(pl.col("t").first()).sort("frame")["t"].to_numpy()
+        )
         self.dt = float(np.median(np.diff(self.times))) if self.times.size > 1 else 0.1
         self.server = viser.ViserServer(host=HOST, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
@@ -57,11 +59,18 @@ class Replay:
         y, x0, x1 = (lanes[c].to_numpy() for c in ("y", "x_min", "x_max"))
         lift = np.full_like(y, 0.04)  # lines 2 cm above the road surface
         points = np.stack([world(x0, y, lift), world(x1, y, lift)], axis=1)
-        self.server.scene.add_line_segments("/road/lanes", points, colors=(230, 230, 230), thickness=0.15)
+        self.server.scene.add_line_segments(
+            "/road/lanes", points, colors=(230, 230, 230), thickness=0.15
+        )
         length, width = float(x1.max() - x0.min()), float(y.max() - y.min())
         centre = ((x0.min() + x1.max()) / 2, -(y.min() + y.max()) / 2, -0.05)
-        self.server.scene.add_box("/road/surface", color=(70, 70, 75), dimensions=(length, width, 0.1),
-                                  position=centre, cast_shadow=False)
+        self.server.scene.add_box(
+            "/road/surface",
+            color=(70, 70, 75),
+            dimensions=(length, width, 0.1),
+            position=centre,
+            cast_shadow=False,
+        )
 
     def _draw_vehicles(self) -> list[viser.BoxHandle]:
         """A hidden box per vehicle; in a rollout each ego also carries its controller's name."""
@@ -69,17 +78,29 @@ class Replay:
         for row in self.vehicles.iter_rows(named=True):
             color = hex_to_rgb(group_color(row["group"]))
             name = f"/vehicles/{row['vehicle']}"
-            handles.append(self.server.scene.add_box(
-                name, color=color, dimensions=(row["length"], row["width"], row["height"]), visible=False,
-            ))
+            handles.append(
+                self.server.scene.add_box(
+                    name,
+                    color=color,
+                    dimensions=(row["length"], row["width"], row["height"]),
+                    visible=False,
+                )
+            )
             if self.scene.kind == "rollout" and row["group"] != LEAD:
-                self.server.scene.add_label(f"{name}/label", row["group"], position=(0.0, 0.0, row["height"]),
-                                            anchor="bottom-center")
+                self.server.scene.add_label(
+                    f"{name}/label",
+                    row["group"],
+                    position=(0.0, 0.0, row["height"]),
+                    anchor="bottom-center",
+                )
         return handles
 
     def _build_gui(self) -> None:
         gui = self.server.gui
-        gui.add_markdown(f"**{self.scene.title}**" + (f"\n\n{self.scene.attribution}" if self.scene.attribution else ""))
+        gui.add_markdown(
+            f"**{self.scene.title}**"
+            + (f"\n\n{self.scene.attribution}" if self.scene.attribution else "")
+        )
         self.clock = gui.add_markdown("t = 0.00 s")
         self.slider = gui.add_slider("frame", 0, max(len(self.frames) - 1, 1), 1, 0)
         self.play_button = gui.add_button("Play")
@@ -143,8 +164,12 @@ class Replay:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="apps.replay", description="viser 3D replay of a saved scene")
-    parser.add_argument("scene", type=Path, help="folder written by `aa-viz replay` (boxes.parquet, ...)")
+    parser = argparse.ArgumentParser(
+        prog="apps.replay", description="viser 3D replay of a saved scene"
+    )
+    parser.add_argument(
+        "scene", type=Path, help="folder written by `aa-viz replay` (boxes.parquet, ...)"
+    )
     parser.add_argument("--port", type=int, default=8080)
     args = parser.parse_args(argv)
     try:

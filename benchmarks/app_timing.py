@@ -25,9 +25,9 @@ import numpy as np
 import polars as pl
 
 from aa_viz.runs import Run
-from aa_viz.styles import label_traces
-from apps.browser import chromium_page, explorer_server, wait_charts, wait_idle
+from aa_viz.styles.classify import label_traces
 from data_adapters.schema import FOLLOWING, TAG_COLUMNS, conform
+from tests.browser import chromium_page, explorer_server, wait_charts, wait_idle
 
 DT = 0.08
 TABLE = '[data-testid="stMarkdownContainer"] table'
@@ -144,7 +144,9 @@ WIDGETS = (("stMetricValue", 3), ("stMultiSelect", 3), ("stSlider", 1))
 
 def wait_widgets(page, timeout_ms: float) -> None:
     """Wait until the page's metrics and sidebar filters are drawn (not loading placeholders)."""
-    checks = " && ".join(f"document.querySelectorAll('[data-testid={tid}]').length >= {n}" for tid, n in WIDGETS)
+    checks = " && ".join(
+        f"document.querySelectorAll('[data-testid={tid}]').length >= {n}" for tid, n in WIDGETS
+    )
     page.wait_for_function(f"() => {checks}", timeout=timeout_ms)
 
 

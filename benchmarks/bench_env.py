@@ -9,17 +9,19 @@ import numpy as np
 import torch
 
 from aa_viz.config import REGRESSOR_PRESETS
-from aa_viz.env import BatchedCarFollowingEnv, CarFollowingEnv
-from aa_viz.models.regressor import FEATURES, Regressor
-from aa_viz.synthetic_traces import idm_tags
-from aa_viz.traces import batch_traces
+from aa_viz.control.env import BatchedCarFollowingEnv, CarFollowingEnv
+from aa_viz.data.batches import batch_traces
+from aa_viz.predictors.regressor import FEATURES, Regressor
+from aa_viz.predictors.synthetic_traces import idm_tags
 
 N_ENVS, BATCHED_STEPS, GYM_STEPS = 256, 200, 3000
 
 
 def regressor() -> Regressor:
     """An untrained regressor of Table I's normal-style size (its cost per call is what matters here)."""
-    return Regressor(REGRESSOR_PRESETS["normal"], torch.zeros(len(FEATURES)), torch.ones(len(FEATURES)))
+    return Regressor(
+        REGRESSOR_PRESETS["normal"], torch.zeros(len(FEATURES)), torch.ones(len(FEATURES))
+    )
 
 
 def gym_steps_per_second(env: CarFollowingEnv) -> float:
@@ -49,7 +51,9 @@ def main() -> None:
     tags, _ = idm_tags(n_traces=60, steps=250)
     traces, model = batch_traces(tags), regressor()
     gym = max(gym_steps_per_second(CarFollowingEnv(traces, model)) for _ in range(2))
-    batched = max(batched_steps_per_second(BatchedCarFollowingEnv(traces, model, N_ENVS)) for _ in range(2))
+    batched = max(
+        batched_steps_per_second(BatchedCarFollowingEnv(traces, model, N_ENVS)) for _ in range(2)
+    )
     print(f"torch threads: {torch.get_num_threads()}; {traces.n} traces of {traces.steps} steps")
     print(f"gymnasium CarFollowingEnv (N = 1):   {gym:12,.0f} steps/s")
     print(f"BatchedCarFollowingEnv (N = {N_ENVS}):  {batched:12,.0f} steps/s (transitions)")

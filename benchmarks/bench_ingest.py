@@ -50,8 +50,8 @@ def synthetic_data(recordings: int, scale: float, cache: Path) -> tuple[Path, fl
 
 # --- the library -------------------------------------------------------------------------
 def run_ours(folder: Path, out: Path) -> dict:
-    from aa_viz.following import extract_batches
-    from aa_viz.ingest import read_highd_batches
+    from aa_viz.data.extract import extract_batches
+    from aa_viz.data.ingest import read_highd_batches
 
     following = extract_batches(read_highd_batches(folder, keep_tracks=False)).following
     following.write_parquet(out / "following.parquet")
@@ -59,7 +59,7 @@ def run_ours(folder: Path, out: Path) -> dict:
 
 
 def run_ingest(folder: Path, out: Path) -> dict:
-    from aa_viz.ingest import ingest
+    from aa_viz.data.ingest import ingest
 
     run = ingest(source="highd", path=folder, out=out / "run")
     summary = run.last_step("ingest")["summary"]

@@ -30,13 +30,17 @@ def best_of(repeat: int, fn) -> float:
     return min(times)
 
 
-def per_run_scipy(values: np.ndarray, runs: np.ndarray, window: int, order: int, dt: float) -> np.ndarray:
+def per_run_scipy(
+    values: np.ndarray, runs: np.ndarray, window: int, order: int, dt: float
+) -> np.ndarray:
     """Reference: scipy.signal.savgol_filter(deriv=1, mode="interp") on each run in a Python loop."""
     out = np.full(len(values), np.nan)
     bounds = np.flatnonzero(np.r_[True, runs[1:] != runs[:-1], True])
     for lo, hi in itertools.pairwise(bounds):
         if hi - lo >= window:
-            out[lo:hi] = savgol_filter(values[lo:hi], window, order, deriv=1, delta=dt, mode="interp")
+            out[lo:hi] = savgol_filter(
+                values[lo:hi], window, order, deriv=1, delta=dt, mode="interp"
+            )
     return out
 
 
@@ -44,15 +48,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--src", type=Path, default=SRC)
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--runs", type=int, default=20_000, help="synthetic runs for the derivative")
+    parser.add_argument(
+        "--runs", type=int, default=20_000, help="synthetic runs for the derivative"
+    )
     args = parser.parse_args()
 
     files = sorted(args.src.glob("*.csv"))
     data = openacc.read(args.src)
     samples = data.tracks.collect().height
     read_s = best_of(args.repeat, lambda: openacc.read(args.src).pairs.collect())
-    print(f"openacc.read: {len(files)} files, {samples} vehicle samples in {read_s:.2f} s "
-          f"({samples / read_s / 1e3:.0f} k samples/s)")
+    print(
+        f"openacc.read: {len(files)} files, {samples} vehicle samples in {read_s:.2f} s "
+        f"({samples / read_s / 1e3:.0f} k samples/s)"
+    )
 
     rng = np.random.default_rng(0)
     lengths = rng.integers(5, 400, args.runs)
@@ -64,8 +72,10 @@ def main() -> None:
     np.testing.assert_allclose(ours, ref, atol=1e-8)
     ours_s = best_of(args.repeat, lambda: savgol_derivative(speed, runs, window, order, dt))
     ref_s = best_of(args.repeat, lambda: per_run_scipy(speed, runs, window, order, dt))
-    print(f"derivative of {len(runs)} samples in {args.runs} runs: vectorised {ours_s * 1e3:.1f} ms, "
-          f"scipy per run {ref_s * 1e3:.1f} ms (results equal to 1e-8)")
+    print(
+        f"derivative of {len(runs)} samples in {args.runs} runs: vectorised {ours_s * 1e3:.1f} ms, "
+        f"scipy per run {ref_s * 1e3:.1f} ms (results equal to 1e-8)"
+    )
     print(f"{ref_s / ours_s:.1f}x")
 
 

@@ -10,10 +10,10 @@ import time
 import torch
 from torch import nn
 
-from aa_viz.agents.buffer import ReplayBuffer
-from aa_viz.agents.networks import Actor, mlp
-from aa_viz.agents.sac import SACLagrangian
 from aa_viz.config import SACConfig
+from aa_viz.control.buffer import ReplayBuffer
+from aa_viz.control.networks import Actor, mlp
+from aa_viz.control.sac import SACLagrangian
 
 OBS_DIM, BATCH, UPDATES, WARMUP, REPEATS, THREADS = 6, 128, 200, 20, 5, 1
 
@@ -39,7 +39,9 @@ class PlainSACLagrangian:
             a2, logp2 = self.actor.sample(b["next_obs"])
             x2 = torch.cat([b["next_obs"], a2.unsqueeze(-1)], -1)
             t = [q(x2).squeeze(-1) for q in self.targets]
-            y_r = b["reward"] + cfg.gamma * (1 - b["terminated"]) * (torch.min(t[0], t[1]) - alpha * logp2)
+            y_r = b["reward"] + cfg.gamma * (1 - b["terminated"]) * (
+                torch.min(t[0], t[1]) - alpha * logp2
+            )
             y_c = b["cost"] + cfg.gamma * (1 - b["terminated"]) * t[2]
         x = torch.cat([b["obs"], b["action"].unsqueeze(-1)], -1)
         q = [m(x).squeeze(-1) for m in self.qs]
@@ -54,7 +56,9 @@ class PlainSACLagrangian:
         a, logp = self.actor.sample(b["obs"])
         xa = torch.cat([b["obs"], a.unsqueeze(-1)], -1)
         qa = [m(xa).squeeze(-1) for m in self.qs]
-        actor_loss = (alpha * logp - (1 - self.lam) * torch.min(qa[0], qa[1]) + self.lam * qa[2]).mean()
+        actor_loss = (
+            alpha * logp - (1 - self.lam) * torch.min(qa[0], qa[1]) + self.lam * qa[2]
+        ).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
@@ -70,8 +74,14 @@ class PlainSACLagrangian:
 
 def filled_buffer(n: int = 20_000) -> ReplayBuffer:
     buf = ReplayBuffer(n, OBS_DIM)
-    buf.add(obs=torch.randn(n, OBS_DIM), action=torch.rand(n) * 8 - 4, reward=torch.randn(n),
-            cost=(torch.rand(n) < 0.2).float(), next_obs=torch.randn(n, OBS_DIM), terminated=torch.zeros(n))
+    buf.add(
+        obs=torch.randn(n, OBS_DIM),
+        action=torch.rand(n) * 8 - 4,
+        reward=torch.randn(n),
+        cost=(torch.rand(n) < 0.2).float(),
+        next_obs=torch.randn(n, OBS_DIM),
+        terminated=torch.zeros(n),
+    )
     return buf
 
 
@@ -98,11 +108,15 @@ def main() -> None:
     for _ in range(REPEATS):  # interleaved: every repetition measures each side under the same load
         for name, make in makers.items():
             rates[name].append(updates_per_second(make(), buf))
-    print(f"torch threads: {torch.get_num_threads()}, batch {BATCH}, {UPDATES} updates per measurement, "
-          f"median of {REPEATS} interleaved repetitions, updates per CPU-second")
+    print(
+        f"torch threads: {torch.get_num_threads()}, batch {BATCH}, {UPDATES} updates per measurement, "
+        f"median of {REPEATS} interleaved repetitions, updates per CPU-second"
+    )
     median = {name: statistics.median(r) for name, r in rates.items()}
     for name, rate in median.items():
-        print(f"{name:28s} {rate:8.1f} updates/s   (all: {', '.join(f'{r:.0f}' for r in rates[name])})")
+        print(
+            f"{name:28s} {rate:8.1f} updates/s   (all: {', '.join(f'{r:.0f}' for r in rates[name])})"
+        )
     default = SACConfig().matmul_dtype
     ours = median["aa_viz, bfloat16 matmuls" if default == "bfloat16" else "aa_viz, float32"]
     print(f"default SACConfig (matmul_dtype={default}) against plain eager:")

@@ -16,7 +16,7 @@ import pandas as pd
 import polars as pl
 
 from aa_viz.config import STYLES, StylesConfig
-from aa_viz.styles import ACTIONS, RULES, classify
+from aa_viz.styles.classify import ACTIONS, RULES, classify
 
 
 def synthetic_inputs(n: int, seed: int = 0) -> dict[str, np.ndarray]:
@@ -82,7 +82,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--rows", type=int, default=13_000_000)
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--app", action="store_true", help="also time the app (benchmarks/app_timing.py)")
+    parser.add_argument(
+        "--app", action="store_true", help="also time the app (benchmarks/app_timing.py)"
+    )
     args = parser.parse_args(argv)
     if args.app:
         run_app_timing()
@@ -90,15 +92,23 @@ def main(argv: list[str] | None = None) -> None:
     inputs = synthetic_inputs(args.rows)
     frame, pdf = pl.DataFrame(inputs), pd.DataFrame(inputs)
     (t_polars, t_pandas), (tags, ref) = best_of_interleaved(
-        args.repeat, lambda: classify(frame, cfg).collect(), lambda: reference_classify(pdf, cfg),
+        args.repeat,
+        lambda: classify(frame, cfg).collect(),
+        lambda: reference_classify(pdf, cfg),
     )
-    same = all(np.array_equal(tags[f"is_{s}"].to_numpy(), ref[f"is_{s}"].to_numpy()) for s in STYLES)
+    same = all(
+        np.array_equal(tags[f"is_{s}"].to_numpy(), ref[f"is_{s}"].to_numpy()) for s in STYLES
+    )
     same = same and np.array_equal(tags["rule"].to_numpy(), ref["rule"].astype(str).to_numpy())
     print(f"rows: {args.rows:,}; outputs identical: {same}")
     for style in STYLES:
         print(f"  {style:<12} tags {int(tags[f'is_{style}'].sum()):>11,}")
-    print(f"aa_viz.styles.classify (polars): {t_polars:.3f} s  {args.rows / t_polars / 1e6:.1f} M rows/s")
-    print(f"numpy/pandas reference:          {t_pandas:.3f} s  {args.rows / t_pandas / 1e6:.1f} M rows/s")
+    print(
+        f"aa_viz.styles.classify (polars): {t_polars:.3f} s  {args.rows / t_polars / 1e6:.1f} M rows/s"
+    )
+    print(
+        f"numpy/pandas reference:          {t_pandas:.3f} s  {args.rows / t_pandas / 1e6:.1f} M rows/s"
+    )
     print(f"{t_pandas / t_polars:.1f}x")
 
 

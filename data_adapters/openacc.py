@@ -81,19 +81,25 @@ def read(path: str | Path, cfg: OpenACCConfig | None = None) -> PairData:
         files = [f for f in files if headers[f].acc_mode == "manual"]
         if not files:
             raise EmptySelectionError(
-                str(path), "no file has the header ACC,0 (manual driving)",
+                str(path),
+                "no file has the header ACC,0 (manual driving)",
                 "drop --openacc-manual-only or add manual runs",
             )
     parts = [read_file(f, headers[f], cfg) for f in files]
     pairs = pl.concat([p for p, _ in parts], how="vertical_relaxed")
     if pairs.height == 0:
         raise EmptySelectionError(
-            str(path), "no leader-follower sample has follower speed, leader speed and IVS",
+            str(path),
+            "no leader-follower sample has follower speed, leader speed and IVS",
             "check that the files hold IVS<k> columns with data",
         )
     return PairData(
-        pairs=pairs.lazy(), source="openacc", hz=HZ, inputs=tuple(files),
-        attribution=ATTRIBUTION, tracks=pl.concat([t for _, t in parts]).lazy(),
+        pairs=pairs.lazy(),
+        source="openacc",
+        hz=HZ,
+        inputs=tuple(files),
+        attribution=ATTRIBUTION,
+        tracks=pl.concat([t for _, t in parts]).lazy(),
     )
 
 
@@ -102,7 +108,9 @@ def campaign_files(path: Path) -> list[Path]:
     if path.is_dir():
         files = sorted(path.glob("*.csv"))
         if not files:
-            raise MissingFileError(str(path), "folder holds no .csv file", "point at OpenACC campaign CSVs")
+            raise MissingFileError(
+                str(path), "folder holds no .csv file", "point at OpenACC campaign CSVs"
+            )
         return files
     if not path.is_file():
         raise MissingFileError(str(path), "no such file or folder", "check the path")
@@ -116,15 +124,19 @@ def read_header(path: Path) -> Header:
     for number, (cells, key) in enumerate(zip(lines, (*HEADER_KEYS, "Time"), strict=True), start=1):
         if cells[0].strip() != key:
             raise DtypeError(
-                f"{path}, line {number}", f"starts with {cells[0][:40]!r}, expected {key!r}",
+                f"{path}, line {number}",
+                f"starts with {cells[0][:40]!r}, expected {key!r}",
                 "give an OpenACC campaign CSV (5 metadata rows, then the Time,Speed1,... header)",
             )
     acc, setting = _cell(lines[3]), _cell(lines[4])
     if acc and acc not in ACC_MODES:
-        raise DtypeError(f"{path}, line 4 (ACC)", f"value {acc!r} is not 0, 1 or 2", "fix the header")
+        raise DtypeError(
+            f"{path}, line 4 (ACC)", f"value {acc!r} is not 0, 1 or 2", "fix the header"
+        )
     return Header(
         vehicle_order=tuple(c.strip() for c in lines[1][1:] if c.strip()),
-        acc_mode=ACC_MODES.get(acc), gap_setting=setting or None,
+        acc_mode=ACC_MODES.get(acc),
+        gap_setting=setting or None,
     )
 
 
@@ -140,7 +152,9 @@ def read_file(path: Path, header: Header, cfg: OpenACCConfig) -> tuple[pl.DataFr
     data = to_float(raw, numeric, str(path))
     if data["Time"].null_count():
         line = data.filter(pl.col("Time").is_null())[LINE][0]
-        raise DtypeError(f"{path}, line {line}, column 'Time'", "is empty", "every row needs a time")
+        raise DtypeError(
+            f"{path}, line {line}, column 'Time'", "is empty", "every row needs a time"
+        )
     data = data.with_columns(frame=(pl.col("Time") * HZ).round().cast(pl.Int64))
     check_increasing(data, [], "frame", str(path))
     data = data.with_columns(pl.col("frame") - pl.col("frame").min())
@@ -158,27 +172,37 @@ def column_groups(columns: list[str], path: Path) -> dict[str, list[int]]:
             groups[match[1]].append(int(match[2]))
     if not groups["Speed"]:
         raise MissingColumnError(
-            f"{path}, line 6", "has no Speed<k> column", "give a campaign CSV with per-vehicle columns"
+            f"{path}, line 6",
+            "has no Speed<k> column",
+            "give a campaign CSV with per-vehicle columns",
         )
     for k in groups["Speed"]:
         for family in ("E", "N"):
             if k not in groups[family]:
                 raise MissingColumnError(
-                    f"{path}, column '{family}{k}'", f"missing although Speed{k} is present",
+                    f"{path}, column '{family}{k}'",
+                    f"missing although Speed{k} is present",
                     "every recorded vehicle needs Speed, E and N columns",
                 )
     return groups
 
 
-def vehicle_tracks(data: pl.DataFrame, vehicles: list[int], recording: str, cfg: OpenACCConfig) -> pl.DataFrame:
+def vehicle_tracks(
+    data: pl.DataFrame, vehicles: list[int], recording: str, cfg: OpenACCConfig
+) -> pl.DataFrame:
     """One row per recorded vehicle and sample: v (clipped at 0), a (smoothed), x along its path."""
-    long = pl.concat([
-        data.select(
-            pl.lit(k, pl.Int64).alias("vehicle_id"), "frame",
-            pl.col(f"Speed{k}").alias("v"), pl.col(f"E{k}").alias("e"), pl.col(f"N{k}").alias("n"),
-        )
-        for k in vehicles
-    ]).drop_nulls(["v", "e", "n"])
+    long = pl.concat(
+        [
+            data.select(
+                pl.lit(k, pl.Int64).alias("vehicle_id"),
+                "frame",
+                pl.col(f"Speed{k}").alias("v"),
+                pl.col(f"E{k}").alias("e"),
+                pl.col(f"N{k}").alias("n"),
+            )
+            for k in vehicles
+        ]
+    ).drop_nulls(["v", "e", "n"])
     long = long.with_columns(pl.col("v").clip(lower_bound=0.0))
     filled = fill_short_holes(long, ["vehicle_id"], ["v", "e", "n"], cfg.max_bridge_samples)
     step = (pl.col("e").diff() ** 2 + pl.col("n").diff() ** 2).sqrt().fill_null(0.0)
@@ -188,9 +212,16 @@ def vehicle_tracks(data: pl.DataFrame, vehicles: list[int], recording: str, cfg:
     )
     has_leader = pl.col("vehicle_id").is_in([k for k in vehicles if k - 1 in vehicles])
     return smoothed.select(
-        pl.lit(recording).alias("recording_id"), "vehicle_id", "frame",
-        (pl.col("frame") / HZ).alias("t"), "x", pl.lit(0.0).alias("y"), "v", "a",
-        pl.lit(cfg.vehicle_length).alias("length"), pl.lit(cfg.vehicle_width).alias("width"),
+        pl.lit(recording).alias("recording_id"),
+        "vehicle_id",
+        "frame",
+        (pl.col("frame") / HZ).alias("t"),
+        "x",
+        pl.lit(0.0).alias("y"),
+        "v",
+        "a",
+        pl.lit(cfg.vehicle_length).alias("length"),
+        pl.lit(cfg.vehicle_width).alias("width"),
         pl.lit(None, pl.Int32).alias("lane_id"),
         pl.when(has_leader).then(pl.col("vehicle_id") - 1).alias("leader_id"),
         pl.lit("car").alias("vehicle_class"),
@@ -207,7 +238,11 @@ META: dict[str, pl.DataType] = {
 
 
 def follower_pairs(
-    data: pl.DataFrame, tracks: pl.DataFrame, gaps: list[int], path: Path, header: Header,
+    data: pl.DataFrame,
+    tracks: pl.DataFrame,
+    gaps: list[int],
+    path: Path,
+    header: Header,
     cfg: OpenACCConfig,
 ) -> pl.DataFrame:
     """One row per follower sample (vehicle k+1 behind k, gap IVS<k>) where all three are known."""
@@ -219,7 +254,10 @@ def follower_pairs(
     ego = state.rename({"vehicle_id": "follower_id", "x": "ego_x", "v": "ego_v", "a": "ego_a"})
     lead = state.drop("x").rename({"vehicle_id": "leader_id", "v": "lead_v", "a": "lead_a"})
     models = pl.DataFrame(
-        {"follower_id": range(1, len(header.vehicle_order) + 1), "vehicle_model": header.vehicle_order},
+        {
+            "follower_id": range(1, len(header.vehicle_order) + 1),
+            "vehicle_model": header.vehicle_order,
+        },
         schema={"follower_id": pl.Int64, "vehicle_model": pl.String},
     )
     joined = (
@@ -229,21 +267,39 @@ def follower_pairs(
         .join(models, on="follower_id", how="left")
     )
     length = cfg.vehicle_length
-    return conform(joined.lazy().with_columns(
-        recording_id=pl.lit(path.stem), t=pl.col("frame") / HZ,
-        ego_length=pl.lit(length), lead_length=pl.lit(length),
-        lead_x=pl.col("ego_x") + pl.col("gap") + length,
-        lane_id=pl.lit(None, pl.Int32), vehicle_class=pl.lit("car"),
-        acc_mode=pl.lit(header.acc_mode, pl.String), gap_setting=pl.lit(header.gap_setting, pl.String),
-        source_file=pl.lit(path.name),
-    ), PAIRS).select([*PAIRS, *META]).sort("follower_id", "frame").collect()
+    return (
+        conform(
+            joined.lazy().with_columns(
+                recording_id=pl.lit(path.stem),
+                t=pl.col("frame") / HZ,
+                ego_length=pl.lit(length),
+                lead_length=pl.lit(length),
+                lead_x=pl.col("ego_x") + pl.col("gap") + length,
+                lane_id=pl.lit(None, pl.Int32),
+                vehicle_class=pl.lit("car"),
+                acc_mode=pl.lit(header.acc_mode, pl.String),
+                gap_setting=pl.lit(header.gap_setting, pl.String),
+                source_file=pl.lit(path.name),
+            ),
+            PAIRS,
+        )
+        .select([*PAIRS, *META])
+        .sort("follower_id", "frame")
+        .collect()
+    )
 
 
 def gap_samples(data: pl.DataFrame, gaps: list[int], cfg: OpenACCConfig) -> pl.DataFrame:
     """follower_id = k+1, leader_id = k, frame, gap = IVS<k>; holes of a few samples bridged."""
-    long = pl.concat([
-        data.select(pl.lit(k + 1, pl.Int64).alias("follower_id"), "frame", pl.col(f"IVS{k}").alias("gap"))
-        for k in gaps
-    ]).drop_nulls("gap")
+    long = pl.concat(
+        [
+            data.select(
+                pl.lit(k + 1, pl.Int64).alias("follower_id"),
+                "frame",
+                pl.col(f"IVS{k}").alias("gap"),
+            )
+            for k in gaps
+        ]
+    ).drop_nulls("gap")
     filled = fill_short_holes(long, ["follower_id"], ["gap"], cfg.max_bridge_samples)
     return filled.drop(RUN).with_columns(leader_id=pl.col("follower_id") - 1)

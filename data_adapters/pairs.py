@@ -72,17 +72,20 @@ def column_map(spec: PairsSpec) -> dict[str, str]:
         canonical, sep, theirs = (part.strip() for part in entry.partition("="))
         if not sep or not canonical or not theirs:
             raise OptionError(
-                f"--pairs-columns entry {entry!r}", "is not of the form canonical=yours",
+                f"--pairs-columns entry {entry!r}",
+                "is not of the form canonical=yours",
                 "write e.g. time=Time,ego_v=v_f,lead_v=v_l,gap=s",
             )
         if canonical not in CANONICAL:
             raise OptionError(
-                f"--pairs-columns entry {entry!r}", f"{canonical!r} is not a canonical name",
+                f"--pairs-columns entry {entry!r}",
+                f"{canonical!r} is not a canonical name",
                 f"use one of: {', '.join(CANONICAL)}",
             )
         if canonical in mapping:
             raise OptionError(
-                f"--pairs-columns entry {entry!r}", f"{canonical!r} is mapped twice",
+                f"--pairs-columns entry {entry!r}",
+                f"{canonical!r} is mapped twice",
                 "map each canonical name once",
             )
         mapping[canonical] = theirs
@@ -96,12 +99,15 @@ def check_spec(spec: PairsSpec) -> None:
         choices = typing.get_args(hints[name])
         if getattr(spec, name) not in choices:
             raise OptionError(
-                f"--pairs-{name.replace('_', '-')} {getattr(spec, name)!r}", "is not a known unit",
+                f"--pairs-{name.replace('_', '-')} {getattr(spec, name)!r}",
+                "is not a known unit",
                 f"use one of: {', '.join(choices)}",
             )
     for name in ("vehicle_length", "accel_window_s"):
         if not getattr(spec, name) > 0:
-            raise OptionError(f"--pairs-{name.replace('_', '-')}", "must be positive", "give a value > 0")
+            raise OptionError(
+                f"--pairs-{name.replace('_', '-')}", "must be positive", "give a value > 0"
+            )
 
 
 def read(path: str | Path, spec: PairsSpec | None = None) -> PairData:
@@ -114,19 +120,23 @@ def read(path: str | Path, spec: PairsSpec | None = None) -> PairData:
     table = pl.concat(frames, how="vertical_relaxed")
     if table.height == 0:
         raise EmptySelectionError(
-            str(path), "no row has time, ego_v, lead_v and gap all filled", "check the files' contents"
+            str(path),
+            "no row has time, ego_v, lead_v and gap all filled",
+            "check the files' contents",
         )
     step = table.select(pl.col("t").diff().over("source_file", "pair_id").median()).item()
     if step is None:
         raise EmptySelectionError(
-            str(path), "no pair has two samples, so the sampling rate is unknown",
+            str(path),
+            "no pair has two samples, so the sampling rate is unknown",
             "give at least two rows per pair",
         )
     hz = round(1.0 / step, 6)
     pairs = pl.concat([finish(f, file, spec, hz) for f, file in zip(frames, files, strict=True)])
     if pairs.height == 0:
         raise EmptySelectionError(
-            str(path), "no run of samples is as long as the smoothing window",
+            str(path),
+            "no run of samples is as long as the smoothing window",
             "shorten --pairs-accel-window-s or supply ego_a and lead_a columns",
         )
     return PairData(pairs=pairs.lazy(), source="pairs", hz=hz, inputs=tuple(files))
@@ -137,7 +147,9 @@ def pair_files(path: Path) -> list[Path]:
     if path.is_dir():
         files = sorted(p for p in path.iterdir() if p.suffix.lower() in SUFFIXES)
         if not files:
-            raise MissingFileError(str(path), "folder holds no .csv or .parquet file", "check the path")
+            raise MissingFileError(
+                str(path), "folder holds no .csv or .parquet file", "check the path"
+            )
         return files
     if not path.is_file():
         raise MissingFileError(str(path), "no such file or folder", "check the path")
@@ -162,15 +174,22 @@ def load_file(path: Path, mapping: dict[str, str], spec: PairsSpec) -> pl.DataFr
     length, speed = METRES_PER[spec.length_unit], METRES_PER_SECOND_PER[spec.speed_unit]
     scale = {"time": SECONDS_PER[spec.time_unit], "ego_v": speed, "lead_v": speed}
     table = data.select(
-        pl.col(LINE), pl.lit(path.stem).alias("recording_id"), pair.alias("pair_id"),
+        pl.col(LINE),
+        pl.lit(path.stem).alias("recording_id"),
+        pair.alias("pair_id"),
         pl.lit(path.name).alias("source_file"),
-        *[(pl.col(theirs) * scale.get(name, length)).alias("t" if name == "time" else name)
-          for name, theirs in present.items() if name != "pair_id"],
+        *[
+            (pl.col(theirs) * scale.get(name, length)).alias("t" if name == "time" else name)
+            for name, theirs in present.items()
+            if name != "pair_id"
+        ],
     )
     if table["pair_id"].null_count():
         line = table.filter(pl.col("pair_id").is_null())[LINE][0]
         raise InvalidValueError(
-            f"{path}, line {line}, column {present['pair_id']!r}", "pair id is empty", "fill every pair id"
+            f"{path}, line {line}, column {present['pair_id']!r}",
+            "pair id is empty",
+            "fill every pair id",
         )
     check_increasing(table.drop_nulls("t"), ["pair_id"], "t", str(path))
     return table.drop_nulls()
@@ -190,7 +209,11 @@ def finish(table: pl.DataFrame, path: Path, spec: PairsSpec, hz: float) -> pl.Da
             filled = add_acceleration(
                 filled, keys, speed, accel, spec.accel_window_s, spec.accel_polyorder, hz
             )
-    return conform(positions(filled.lazy(), spec), PAIRS).select([*PAIRS, "pair_id", "source_file"]).collect()
+    return (
+        conform(positions(filled.lazy(), spec), PAIRS)
+        .select([*PAIRS, "pair_id", "source_file"])
+        .collect()
+    )
 
 
 def positions(frame: pl.LazyFrame, spec: PairsSpec) -> pl.LazyFrame:
@@ -198,7 +221,11 @@ def positions(frame: pl.LazyFrame, spec: PairsSpec) -> pl.LazyFrame:
     names = frame.collect_schema().names()
     keys = ["pair_id"]
     frame = frame.with_columns(
-        [pl.lit(spec.vehicle_length).alias(c) for c in ("ego_length", "lead_length") if c not in names]
+        [
+            pl.lit(spec.vehicle_length).alias(c)
+            for c in ("ego_length", "lead_length")
+            if c not in names
+        ]
     )
     half = (pl.col("ego_length") + pl.col("lead_length")) / 2
     if "ego_x" not in names:
@@ -212,6 +239,8 @@ def positions(frame: pl.LazyFrame, spec: PairsSpec) -> pl.LazyFrame:
         frame = frame.with_columns(lead_x=pl.col("ego_x") + pl.col("gap") + half)
     follower = pl.col("pair_id").rank("dense").cast(pl.Int64)
     return frame.with_columns(
-        follower_id=follower, leader_id=-follower, lane_id=pl.lit(None, pl.Int32),
+        follower_id=follower,
+        leader_id=-follower,
+        lane_id=pl.lit(None, pl.Int32),
         vehicle_class=pl.lit(spec.vehicle_class),
     ).drop(RUN)

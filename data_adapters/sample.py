@@ -16,7 +16,12 @@ from data_adapters.schema import PAIRS, PairData, conform
 SAMPLE_FILE = "openacc_sample.parquet"
 ATTRIBUTION_FILE = "ATTRIBUTION.md"
 
-MANUAL_RUNS = ("handling_part22.csv", "handling_part26.csv", "handling_part35.csv", "handling_part40.csv")
+MANUAL_RUNS = (
+    "handling_part22.csv",
+    "handling_part26.csv",
+    "handling_part35.csv",
+    "handling_part40.csv",
+)
 """The campaign files whose header says ACC,0: the whole run driven manually (PROVENANCE.md)."""
 
 FLOAT32 = ("ego_v", "ego_a", "ego_length", "lead_v", "lead_a", "lead_length", "gap")
@@ -41,13 +46,17 @@ def read() -> PairData:
     sample, attribution = data / SAMPLE_FILE, data / ATTRIBUTION_FILE
     if not sample.is_file() or not attribution.is_file():
         raise MissingFileError(
-            f"package data data_adapters/data/{SAMPLE_FILE}", "is not installed",
+            f"package data data_adapters/data/{SAMPLE_FILE}",
+            "is not installed",
             "reinstall aa-viz, or rebuild it with scripts/build_sample.py",
         )
     with resources.as_file(sample) as path:
         pairs = pl.read_parquet(path)
         inputs = (Path(path),)
     return PairData(
-        pairs=conform(pairs.lazy(), PAIRS), source="sample", hz=openacc.HZ, inputs=inputs,
+        pairs=conform(pairs.lazy(), PAIRS),
+        source="sample",
+        hz=openacc.HZ,
+        inputs=inputs,
         attribution=attribution.read_text(encoding="utf-8"),
     )

@@ -146,7 +146,9 @@ def conform(frame: pl.LazyFrame, schema: dict[str, pl.DataType]) -> pl.LazyFrame
     """Select exactly the columns of `schema`, in its order, cast to its dtypes (extra columns kept after)."""
     names = list(schema)
     extra = [c for c in frame.collect_schema().names() if c not in schema]
-    return frame.select([pl.col(c).cast(t) for c, t in schema.items()] + extra).select(names + extra)
+    return frame.select([pl.col(c).cast(t) for c, t in schema.items()] + extra).select(
+        names + extra
+    )
 
 
 @dataclass(frozen=True)

@@ -61,15 +61,21 @@ def savgol_derivative(
     long = lengths >= window
     first, last = starts[long], starts[long] + lengths[long] - window
     for edge_starts, positions in ((first, range(half)), (last, range(window - half, window))):
-        coeffs = np.stack([
-            savgol_coeffs(window, order, deriv=1, delta=dt, pos=p, use="dot") for p in positions
-        ])
+        coeffs = np.stack(
+            [savgol_coeffs(window, order, deriv=1, delta=dt, pos=p, use="dot") for p in positions]
+        )
         out[edge_starts[:, None] + np.array(list(positions))] = windows[edge_starts] @ coeffs.T
     return out
 
 
 def add_acceleration(
-    frame: pl.DataFrame, keys: list[str], speed: str, out: str, window_s: float, order: int, hz: float
+    frame: pl.DataFrame,
+    keys: list[str],
+    speed: str,
+    out: str,
+    window_s: float,
+    order: int,
+    hz: float,
 ) -> pl.DataFrame:
     """`frame` (from `fill_short_holes`, sorted by keys and frame) with `out` [m/s^2] = the
     smoothed derivative of `speed` [m/s] per run; rows of runs shorter than the window are dropped."""

@@ -21,20 +21,66 @@ from data_adapters.io import atomic_path
 from data_adapters.traffic_sim import lane_markings, simulate
 
 TRACKS_COLUMNS = (
-    "frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity", "xAcceleration",
-    "yAcceleration", "frontSightDistance", "backSightDistance", "dhw", "thw", "ttc",
-    "precedingXVelocity", "precedingId", "followingId", "leftPrecedingId", "leftAlongsideId",
-    "leftFollowingId", "rightPrecedingId", "rightAlongsideId", "rightFollowingId", "laneId",
+    "frame",
+    "id",
+    "x",
+    "y",
+    "width",
+    "height",
+    "xVelocity",
+    "yVelocity",
+    "xAcceleration",
+    "yAcceleration",
+    "frontSightDistance",
+    "backSightDistance",
+    "dhw",
+    "thw",
+    "ttc",
+    "precedingXVelocity",
+    "precedingId",
+    "followingId",
+    "leftPrecedingId",
+    "leftAlongsideId",
+    "leftFollowingId",
+    "rightPrecedingId",
+    "rightAlongsideId",
+    "rightFollowingId",
+    "laneId",
 )
 TRACKS_META_COLUMNS = (
-    "id", "width", "height", "initialFrame", "finalFrame", "numFrames", "class", "drivingDirection",
-    "traveledDistance", "minXVelocity", "maxXVelocity", "meanXVelocity", "minDHW", "minTHW",
-    "minTTC", "numLaneChanges",
+    "id",
+    "width",
+    "height",
+    "initialFrame",
+    "finalFrame",
+    "numFrames",
+    "class",
+    "drivingDirection",
+    "traveledDistance",
+    "minXVelocity",
+    "maxXVelocity",
+    "meanXVelocity",
+    "minDHW",
+    "minTHW",
+    "minTTC",
+    "numLaneChanges",
 )
 RECORDING_META_COLUMNS = (
-    "id", "frameRate", "locationId", "speedLimit", "month", "weekDay", "startTime", "duration",
-    "totalDrivenDistance", "totalDrivenTime", "numVehicles", "numCars", "numTrucks",
-    "upperLaneMarkings", "lowerLaneMarkings",
+    "id",
+    "frameRate",
+    "locationId",
+    "speedLimit",
+    "month",
+    "weekDay",
+    "startTime",
+    "duration",
+    "totalDrivenDistance",
+    "totalDrivenTime",
+    "numVehicles",
+    "numCars",
+    "numTrucks",
+    "upperLaneMarkings",
+    "lowerLaneMarkings",
 )
 BATCH = 12
 """[recordings] simulated together as one vectorised batch (bounds memory to ~0.5 GB). Our choice."""
@@ -135,10 +181,15 @@ class SyntheticConfig:
         for f in dataclasses.fields(self):
             problem = _config_problem(f.name, getattr(self, f.name))
             if problem:
-                raise OptionError(f"SyntheticConfig.{f.name}", f"is {getattr(self, f.name)!r}", problem)
+                raise OptionError(
+                    f"SyntheticConfig.{f.name}", f"is {getattr(self, f.name)!r}", problem
+                )
         if self.duration_s * self.frame_rate < 1:
-            raise OptionError("SyntheticConfig.duration_s", f"is {self.duration_s}, less than one frame",
-                              f"give at least {1 / self.frame_rate} s")
+            raise OptionError(
+                "SyntheticConfig.duration_s",
+                f"is {self.duration_s}, less than one frame",
+                f"give at least {1 / self.frame_rate} s",
+            )
 
 
 def _config_problem(name: str, value: object) -> str | None:
@@ -149,7 +200,10 @@ def _config_problem(name: str, value: object) -> str | None:
         return "give 1 to 8 lanes (highD: 2 or 3)"
     if name == "road_length_m" and not 0 < value < 1500:
         return "give a length above 0 and under 1500 m"
-    if name in ("demand_veh_h_lane", "noise_time_s", "lane_change_duration_s") and not 0 < value < np.inf:
+    if (
+        name in ("demand_veh_h_lane", "noise_time_s", "lane_change_duration_s")
+        and not 0 < value < np.inf
+    ):
         return "give a positive, finite value"
     if isinstance(value, float):
         return None if np.isfinite(value) and value >= 0 else "give a finite value of at least 0"
@@ -172,24 +226,40 @@ def _lane_ids(y_centre: np.ndarray, cfg: SyntheticConfig) -> np.ndarray:
 def _kinematics(states: pl.DataFrame, vehicles: pl.DataFrame, cfg: SyntheticConfig) -> pl.DataFrame:
     """highD ids (by first frame), frames from 1, image coordinates and signed x-motion, rounded to
     the 0.01 of the files so every derived column is exact on the written values."""
-    order = (states.group_by("vid").agg(pl.col("frame").min().alias("first"))
-             .sort("first", "vid").with_row_index("id", offset=1).select("vid", "id"))
+    order = (
+        states.group_by("vid")
+        .agg(pl.col("frame").min().alias("first"))
+        .sort("first", "vid")
+        .with_row_index("id", offset=1)
+        .select("vid", "id")
+    )
     sign = pl.when(pl.col("drivingDirection") == 1).then(-1.0).otherwise(1.0)
 
     def r2(e: pl.Expr) -> pl.Expr:  # to the written 0.01, without "-0.00"
         return e.round(2) + 0.0
 
-    centre_x = pl.when(pl.col("drivingDirection") == 1).then(cfg.road_length_m - pl.col("u")).otherwise(pl.col("u"))
+    centre_x = (
+        pl.when(pl.col("drivingDirection") == 1)
+        .then(cfg.road_length_m - pl.col("u"))
+        .otherwise(pl.col("u"))
+    )
     return (
-        states.join(vehicles, on="vid").join(order, on="vid")
+        states.join(vehicles, on="vid")
+        .join(order, on="vid")
         .with_columns((pl.col("road") + 1).alias("drivingDirection"))
         .select(
-            (pl.col("frame") + 1).alias("frame"), pl.col("id").cast(pl.Int64),
-            r2(centre_x - pl.col("length") / 2).alias("x"), r2(pl.col("y") - pl.col("width") / 2).alias("y"),
-            pl.col("length").alias("width"), pl.col("width").alias("height"),
-            r2(sign * pl.col("v")).alias("xVelocity"), r2(pl.col("vy")).alias("yVelocity"),
-            r2(sign * pl.col("a")).alias("xAcceleration"), r2(pl.col("ay")).alias("yAcceleration"),
-            "drivingDirection", pl.when(pl.col("truck")).then(pl.lit("Truck")).otherwise(pl.lit("Car")).alias("class"),
+            (pl.col("frame") + 1).alias("frame"),
+            pl.col("id").cast(pl.Int64),
+            r2(centre_x - pl.col("length") / 2).alias("x"),
+            r2(pl.col("y") - pl.col("width") / 2).alias("y"),
+            pl.col("length").alias("width"),
+            pl.col("width").alias("height"),
+            r2(sign * pl.col("v")).alias("xVelocity"),
+            r2(pl.col("vy")).alias("yVelocity"),
+            r2(sign * pl.col("a")).alias("xAcceleration"),
+            r2(pl.col("ay")).alias("yAcceleration"),
+            "drivingDirection",
+            pl.when(pl.col("truck")).then(pl.lit("Truck")).otherwise(pl.lit("Car")).alias("class"),
         )
         .sort("frame", "id")
     )
@@ -205,8 +275,9 @@ def _sorted(group: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return order, keys[order]
 
 
-def _find(index: tuple[np.ndarray, np.ndarray], group: np.ndarray, pos: np.ndarray,
-          side: str, step: int) -> np.ndarray:
+def _find(
+    index: tuple[np.ndarray, np.ndarray], group: np.ndarray, pos: np.ndarray, side: str, step: int
+) -> np.ndarray:
     """Row found by searchsorted of `pos` in the sorted index (step 0: at, -1: before); -1 when that
     row lies in another (frame, lane) group or there is none."""
     order, keys = index
@@ -259,11 +330,19 @@ def _tracks(states: pl.DataFrame, vehicles: pl.DataFrame, cfg: SyntheticConfig) 
     dhw = np.where(has, np.round(gap, 2), 0.0)
     centre = x + w / 2
     return t.with_columns(
-        pl.Series("frontSightDistance", np.round(np.where(d2, cfg.road_length_m - centre, centre), 2)),
-        pl.Series("backSightDistance", np.round(np.where(d2, centre, cfg.road_length_m - centre), 2)),
+        pl.Series(
+            "frontSightDistance", np.round(np.where(d2, cfg.road_length_m - centre, centre), 2)
+        ),
+        pl.Series(
+            "backSightDistance", np.round(np.where(d2, centre, cfg.road_length_m - centre), 2)
+        ),
         pl.Series("dhw", dhw),
-        pl.Series("thw", np.where(has & (speed > 0), np.round(dhw / np.maximum(speed, 0.01), 2), 0.0)),
-        pl.Series("ttc", np.where(has & (closing > 0), np.round(dhw / np.maximum(closing, 0.01), 2), 0.0)),
+        pl.Series(
+            "thw", np.where(has & (speed > 0), np.round(dhw / np.maximum(speed, 0.01), 2), 0.0)
+        ),
+        pl.Series(
+            "ttc", np.where(has & (closing > 0), np.round(dhw / np.maximum(closing, 0.01), 2), 0.0)
+        ),
         pl.Series("precedingXVelocity", np.where(has, xv[prec], 0.0)),
         *(pl.Series(name, np.where(r >= 0, ids[r], 0)) for name, r in rows.items()),
     ).sort("id", "frame")
@@ -275,34 +354,54 @@ def _tracks_meta(tracks: pl.DataFrame) -> pl.DataFrame:
     speed = pl.col("xVelocity").abs()
 
     def positive_min(name: str) -> pl.Expr:
-        return pl.col(name).filter(pl.col(name) > 0).min().fill_null(-1.0).alias("min" + name.upper())
+        return (
+            pl.col(name).filter(pl.col(name) > 0).min().fill_null(-1.0).alias("min" + name.upper())
+        )
 
-    return tracks.group_by("id").agg(
-        pl.col("width", "height").first(), pl.col("frame").min().alias("initialFrame"),
-        pl.col("frame").max().alias("finalFrame"), pl.len().cast(pl.Int64).alias("numFrames"),
-        pl.col("class", "drivingDirection").first(),
-        (pl.col("x").last() - pl.col("x").first()).abs().round(2).alias("traveledDistance"),
-        speed.min().alias("minXVelocity"), speed.max().alias("maxXVelocity"),
-        speed.mean().round(2).alias("meanXVelocity"),
-        positive_min("dhw"), positive_min("thw"), positive_min("ttc"),
-        (pl.col("laneId").diff() != 0).sum().cast(pl.Int64).alias("numLaneChanges"),
-    ).sort("id").select(TRACKS_META_COLUMNS)
+    return (
+        tracks.group_by("id")
+        .agg(
+            pl.col("width", "height").first(),
+            pl.col("frame").min().alias("initialFrame"),
+            pl.col("frame").max().alias("finalFrame"),
+            pl.len().cast(pl.Int64).alias("numFrames"),
+            pl.col("class", "drivingDirection").first(),
+            (pl.col("x").last() - pl.col("x").first()).abs().round(2).alias("traveledDistance"),
+            speed.min().alias("minXVelocity"),
+            speed.max().alias("maxXVelocity"),
+            speed.mean().round(2).alias("meanXVelocity"),
+            positive_min("dhw"),
+            positive_min("thw"),
+            positive_min("ttc"),
+            (pl.col("laneId").diff() != 0).sum().cast(pl.Int64).alias("numLaneChanges"),
+        )
+        .sort("id")
+        .select(TRACKS_META_COLUMNS)
+    )
 
 
 def _recording_meta(index: int, meta: pl.DataFrame, cfg: SyntheticConfig) -> pl.DataFrame:
     """NN_recordingMeta.csv: one row; locationId 0 and month "synthetic" mark it as synthetic."""
     upper, lower = lane_markings(cfg)
-    return pl.DataFrame({
-        "id": [index], "frameRate": [cfg.frame_rate], "locationId": [SYNTHETIC_LOCATION_ID],
-        "speedLimit": [-1.0], "month": [SYNTHETIC_MONTH], "weekDay": ["Mon"], "startTime": ["00:00"],
-        "duration": [float(cfg.duration_s)],
-        "totalDrivenDistance": [round(float(meta["traveledDistance"].sum()), 2)],
-        "totalDrivenTime": [round(float(meta["numFrames"].sum()) / cfg.frame_rate, 2)],
-        "numVehicles": [meta.height], "numCars": [int((meta["class"] == "Car").sum())],
-        "numTrucks": [int((meta["class"] == "Truck").sum())],
-        "upperLaneMarkings": [";".join(f"{m:.2f}" for m in upper)],
-        "lowerLaneMarkings": [";".join(f"{m:.2f}" for m in lower)],
-    })
+    return pl.DataFrame(
+        {
+            "id": [index],
+            "frameRate": [cfg.frame_rate],
+            "locationId": [SYNTHETIC_LOCATION_ID],
+            "speedLimit": [-1.0],
+            "month": [SYNTHETIC_MONTH],
+            "weekDay": ["Mon"],
+            "startTime": ["00:00"],
+            "duration": [float(cfg.duration_s)],
+            "totalDrivenDistance": [round(float(meta["traveledDistance"].sum()), 2)],
+            "totalDrivenTime": [round(float(meta["numFrames"].sum()) / cfg.frame_rate, 2)],
+            "numVehicles": [meta.height],
+            "numCars": [int((meta["class"] == "Car").sum())],
+            "numTrucks": [int((meta["class"] == "Truck").sum())],
+            "upperLaneMarkings": [";".join(f"{m:.2f}" for m in upper)],
+            "lowerLaneMarkings": [";".join(f"{m:.2f}" for m in lower)],
+        }
+    )
 
 
 def _write_csv(frame: pl.DataFrame, path: Path) -> Path:
@@ -311,8 +410,9 @@ def _write_csv(frame: pl.DataFrame, path: Path) -> Path:
     return path
 
 
-def _write_recording(out_dir: Path, index: int, states: pl.DataFrame, vehicles: pl.DataFrame,
-                     cfg: SyntheticConfig) -> Path:
+def _write_recording(
+    out_dir: Path, index: int, states: pl.DataFrame, vehicles: pl.DataFrame, cfg: SyntheticConfig
+) -> Path:
     """Write recording `index` (1-based) as its three highD files; return NN_tracks.csv."""
     tracks = _tracks(states, vehicles, cfg)
     meta = _tracks_meta(tracks)
@@ -321,7 +421,9 @@ def _write_recording(out_dir: Path, index: int, states: pl.DataFrame, vehicles: 
     return _write_csv(tracks.select(TRACKS_COLUMNS), out_dir / f"{index:02d}_tracks.csv")
 
 
-def generate(out_dir: str | Path, cfg: SyntheticConfig = SyntheticConfig(), progress: bool = False) -> list[Path]:
+def generate(
+    out_dir: str | Path, cfg: SyntheticConfig = SyntheticConfig(), progress: bool = False
+) -> list[Path]:
     """Write cfg.n_recordings synthetic highD recordings (01_tracks.csv, 01_tracksMeta.csv,
     01_recordingMeta.csv, 02_...) into `out_dir`, each file atomically, and return the tracks files.
     Recordings are simulated BATCH at a time; recording k uses default_rng([seed, k]) and does not
@@ -329,9 +431,11 @@ def generate(out_dir: str | Path, cfg: SyntheticConfig = SyntheticConfig(), prog
     out = Path(out_dir)
     numbers = list(range(1, cfg.n_recordings + 1))
     written = []
-    with tqdm(total=len(numbers), desc="synthetic highD", unit="recording", disable=not progress) as bar:
+    with tqdm(
+        total=len(numbers), desc="synthetic highD", unit="recording", disable=not progress
+    ) as bar:
         for first in range(0, len(numbers), BATCH):
-            batch = numbers[first:first + BATCH]
+            batch = numbers[first : first + BATCH]
             results = simulate(cfg, [np.random.default_rng([cfg.seed, k]) for k in batch])
             for k, (states, vehicles) in zip(batch, results, strict=True):
                 written.append(_write_recording(out, k, states, vehicles, cfg))

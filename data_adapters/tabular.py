@@ -31,26 +31,38 @@ def read_strings(path: Path, skip_lines: int = 0) -> pl.DataFrame:
             frame = pl.read_parquet(path)
             return frame.with_row_index(LINE, offset=1).with_columns(pl.col(LINE).cast(pl.Int64))
         frame = pl.read_csv(
-            path, skip_lines=skip_lines, infer_schema=False, encoding="utf8-lossy",
+            path,
+            skip_lines=skip_lines,
+            infer_schema=False,
+            encoding="utf8-lossy",
             truncate_ragged_lines=False,
         )
     except (pl.exceptions.PolarsError, OSError, ValueError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         line = ragged_line(path, skip_lines) if path.suffix.lower() != ".parquet" else None
         raise DtypeError(
-            f"{path}, line {line}" if line else str(path), f"cannot be read as a table ({first})",
+            f"{path}, line {line}" if line else str(path),
+            f"cannot be read as a table ({first})",
             "give every row as many comma-separated cells as the header (CSV), or a Parquet file",
         ) from err
     header_line = skip_lines + 1
-    return frame.with_row_index(LINE, offset=header_line + 1).with_columns(pl.col(LINE).cast(pl.Int64))
+    return frame.with_row_index(LINE, offset=header_line + 1).with_columns(
+        pl.col(LINE).cast(pl.Int64)
+    )
 
 
 def ragged_line(path: Path, skip_lines: int) -> int | None:
     """Number of the first line after the header whose comma count differs from the header's."""
     try:
         lines = pl.read_csv(
-            path, has_header=False, skip_lines=skip_lines, separator="\x1f", quote_char=None,
-            infer_schema=False, encoding="utf8-lossy", new_columns=["text"],
+            path,
+            has_header=False,
+            skip_lines=skip_lines,
+            separator="\x1f",
+            quote_char=None,
+            infer_schema=False,
+            encoding="utf8-lossy",
+            new_columns=["text"],
         )
     except (pl.exceptions.PolarsError, OSError, ValueError):
         return None
@@ -67,7 +79,9 @@ def to_float(frame: pl.DataFrame, columns: list[str], source: str) -> pl.DataFra
     Empty cells stay null (missing). Vectorised: one non-strict cast, then a filter for failures."""
     stripped = [
         pl.col(c).cast(pl.String).str.strip_chars().replace("", None).alias(c)
-        if frame.schema[c] == pl.String else pl.col(c) for c in columns
+        if frame.schema[c] == pl.String
+        else pl.col(c)
+        for c in columns
     ]
     raw = frame.select([pl.col(LINE), *stripped])
     cast = raw.select([pl.col(LINE), *[pl.col(c).cast(pl.Float64, strict=False) for c in columns]])
@@ -76,14 +90,16 @@ def to_float(frame: pl.DataFrame, columns: list[str], source: str) -> pl.DataFra
         if failed.any():
             row = raw.filter(failed).row(0, named=True)
             raise DtypeError(
-                f"{source}, line {row[LINE]}, column {c!r}", f"{row[c]!r} is not a number",
+                f"{source}, line {row[LINE]}, column {c!r}",
+                f"{row[c]!r} is not a number",
                 "write numbers with a decimal point (no units or text), or leave the cell empty for missing",
             )
         bad = cast[c].is_nan() | cast[c].is_infinite()
         if bad.any():
             line = cast.filter(bad)[LINE][0]
             raise InvalidValueError(
-                f"{source}, line {line}, column {c!r}", "is NaN or infinite",
+                f"{source}, line {line}, column {c!r}",
+                "is NaN or infinite",
                 "leave the cell empty for a missing value, or remove the row",
             )
     return frame.with_columns(cast.select(columns))

@@ -57,8 +57,12 @@ class _Fleet:
             getattr(self, f.name)[idx] = getattr(other, f.name)
 
     def extend(self, other: _Fleet) -> _Fleet:
-        return _Fleet(**{f.name: np.concatenate([getattr(self, f.name), getattr(other, f.name)])
-                         for f in dataclasses.fields(self)})
+        return _Fleet(
+            **{
+                f.name: np.concatenate([getattr(self, f.name), getattr(other, f.name)])
+                for f in dataclasses.fields(self)
+            }
+        )
 
 
 @dataclass(frozen=True)
@@ -88,8 +92,12 @@ def _draw(cfg: SyntheticConfig, rng: np.random.Generator, keys: np.ndarray) -> _
     v0_car = rng.normal(*cfg.desired_speed_car, n)
     v0_truck = rng.normal(*cfg.desired_speed_truck, n)
     return _Fleet(
-        vid=np.zeros(n, np.int64), road=keys // cfg.lanes_per_direction, lane=lane,
-        lane_from=lane.copy(), lc_t=np.full(n, cfg.lane_change_duration_s), truck=truck,
+        vid=np.zeros(n, np.int64),
+        road=keys // cfg.lanes_per_direction,
+        lane=lane,
+        lane_from=lane.copy(),
+        lc_t=np.full(n, cfg.lane_change_duration_s),
+        truck=truck,
         length=pick(cfg.car_length_m, cfg.truck_length_m, u01[0]),
         width=pick(cfg.car_width_m, cfg.truck_width_m, u01[1]),
         y_off=np.clip(rng.normal(0.0, cfg.lateral_offset_sd_m, n), -0.4, 0.4),
@@ -98,7 +106,9 @@ def _draw(cfg: SyntheticConfig, rng: np.random.Generator, keys: np.ndarray) -> _
         amax=pick(cfg.max_accel_car, cfg.max_accel_truck, u01[3]),
         b=cfg.comfort_decel[0] + u01[4] * (cfg.comfort_decel[1] - cfg.comfort_decel[0]),
         s0=cfg.min_gap_m[0] + u01[5] * (cfg.min_gap_m[1] - cfg.min_gap_m[0]),
-        u=np.zeros(n), v=np.zeros(n), noise=np.zeros(n),
+        u=np.zeros(n),
+        v=np.zeros(n),
+        noise=np.zeros(n),
     )
 
 
@@ -112,7 +122,9 @@ def _idm(f: _Fleet, i: np.ndarray, gap: np.ndarray, dv: np.ndarray) -> np.ndarra
 def _lanes(f: _Fleet, n_lanes: int) -> _Lanes:
     changing = np.flatnonzero(f.lane_from != f.lane)
     veh = np.concatenate([np.arange(len(f)), changing])
-    key = np.concatenate([f.road * n_lanes + f.lane, f.road[changing] * n_lanes + f.lane_from[changing]])
+    key = np.concatenate(
+        [f.road * n_lanes + f.lane, f.road[changing] * n_lanes + f.lane_from[changing]]
+    )
     sortkey = key * _SPAN + f.u[veh] + _OFFSET
     order = np.argsort(sortkey, kind="stable")
     veh, key, sortkey = veh[order], key[order], sortkey[order]
@@ -149,12 +161,17 @@ def _neighbours_in(lanes: _Lanes, key: np.ndarray, u: np.ndarray) -> tuple[np.nd
     return ahead, behind
 
 
-def _lane_changes(cfg: SyntheticConfig, draws: np.ndarray, f: _Fleet, lanes: _Lanes,
-                  acc: np.ndarray, dt: float) -> None:
+def _lane_changes(
+    cfg: SyntheticConfig, draws: np.ndarray, f: _Fleet, lanes: _Lanes, acc: np.ndarray, dt: float
+) -> None:
     """MOBIL (Kesting et al. 2007): some drivers consider a neighbour lane each step and move when
     it is safe and worth it (keep-right bias); the move is instant for followers, lateral over time."""
     n_lanes = cfg.lanes_per_direction
-    ready = (f.lane_from == f.lane) & (f.lc_t >= cfg.lane_change_duration_s) & (f.u > 50.0 - cfg.upstream_m)
+    ready = (
+        (f.lane_from == f.lane)
+        & (f.lc_t >= cfg.lane_change_duration_s)
+        & (f.u > 50.0 - cfg.upstream_m)
+    )
     c = np.flatnonzero(ready & (draws[0] < cfg.lane_change_rate * dt))
     if len(c) == 0:
         return
@@ -168,17 +185,26 @@ def _lane_changes(cfg: SyntheticConfig, draws: np.ndarray, f: _Fleet, lanes: _La
     a_behind = np.where(behind >= 0, _idm(f, b_idx, gap_behind, f.v[b_idx] - f.v[c]), 0.0)
     a_behind_now = np.where(behind >= 0, np.minimum(acc[b_idx], f.amax[b_idx]), 0.0)
     gain = a_self - acc[c] + cfg.politeness * (a_behind - a_behind_now)
-    needed = np.where(target > f.lane[c], cfg.lane_change_threshold + cfg.keep_right_bias,
-                      cfg.lane_change_threshold - cfg.keep_right_bias)
-    safe = (gap_ahead > 2.0) & (gap_behind > 2.0) & (a_self > -cfg.safe_decel) & (a_behind > -cfg.safe_decel)
+    needed = np.where(
+        target > f.lane[c],
+        cfg.lane_change_threshold + cfg.keep_right_bias,
+        cfg.lane_change_threshold - cfg.keep_right_bias,
+    )
+    safe = (
+        (gap_ahead > 2.0)
+        & (gap_behind > 2.0)
+        & (a_self > -cfg.safe_decel)
+        & (a_behind > -cfg.safe_decel)
+    )
     go = c[safe & (gain > needed)]
     f.lane_from[go] = f.lane[go]
     f.lane[go] = target[safe & (gain > needed)]
     f.lc_t[go] = 0.0
 
 
-def _move(cfg: SyntheticConfig, normal: np.ndarray, f: _Fleet, lanes: _Lanes,
-          acc: np.ndarray, dt: float) -> np.ndarray:
+def _move(
+    cfg: SyntheticConfig, normal: np.ndarray, f: _Fleet, lanes: _Lanes, acc: np.ndarray, dt: float
+) -> np.ndarray:
     """Advance speeds and positions one step (noise, limits, no overlap); return the realised a."""
     phi = np.exp(-dt / cfg.noise_time_s)
     f.noise = phi * f.noise + cfg.accel_noise * np.sqrt(1 - phi**2) * normal
@@ -226,8 +252,14 @@ def _upstream_ends(f: _Fleet, lanes: _Lanes, n_keys: int) -> tuple[np.ndarray, .
     return has, np.where(has, f.u[last], np.inf), np.where(has, f.length[last], 0.0), f.v[last]
 
 
-def _spawn(cfg: SyntheticConfig, rngs: list[np.random.Generator], f: _Fleet, lanes: _Lanes,
-           pending: _Fleet, due: np.ndarray) -> tuple[_Fleet, np.ndarray]:
+def _spawn(
+    cfg: SyntheticConfig,
+    rngs: list[np.random.Generator],
+    f: _Fleet,
+    lanes: _Lanes,
+    pending: _Fleet,
+    due: np.ndarray,
+) -> tuple[_Fleet, np.ndarray]:
     """Let each due lane's waiting driver in at the upstream end once its desired gap is free (so
     queued arrivals enter as platoons); return the grown fleet and the lanes that took one."""
     u_in = -cfg.upstream_m
@@ -280,13 +312,21 @@ def lane_markings(cfg: SyntheticConfig) -> tuple[np.ndarray, np.ndarray]:
     return np.round(upper, 2), np.round(lower, 2)
 
 
-def _record(cfg: SyntheticConfig, f: _Fleet, frame: int, a: np.ndarray,
-            lane_y: np.ndarray) -> tuple[np.ndarray, ...]:
+def _record(
+    cfg: SyntheticConfig, f: _Fleet, frame: int, a: np.ndarray, lane_y: np.ndarray
+) -> tuple[np.ndarray, ...]:
     """State columns of the vehicles whose centre is inside the recorded segment."""
     seen = np.flatnonzero((f.u >= 0.0) & (f.u <= cfg.road_length_m))
     inside = f.take(seen)
-    return (np.full(len(seen), frame), inside.road // 2, inside.vid, inside.u, inside.v, a[seen],
-            *_lateral(cfg, inside, lane_y))
+    return (
+        np.full(len(seen), frame),
+        inside.road // 2,
+        inside.vid,
+        inside.u,
+        inside.v,
+        a[seen],
+        *_lateral(cfg, inside, lane_y),
+    )
 
 
 def _start(cfg: SyntheticConfig, rngs: list[np.random.Generator]) -> tuple[_Fleet, np.ndarray]:
@@ -302,7 +342,9 @@ def _start(cfg: SyntheticConfig, rngs: list[np.random.Generator]) -> tuple[_Flee
     return first, np.concatenate(arrivals)
 
 
-def simulate(cfg: SyntheticConfig, rngs: list[np.random.Generator]) -> list[tuple[pl.DataFrame, pl.DataFrame]]:
+def simulate(
+    cfg: SyntheticConfig, rngs: list[np.random.Generator]
+) -> list[tuple[pl.DataFrame, pl.DataFrame]]:
     """Run one recording per generator, as one batch. Returns per recording (states, vehicles):
     states has one row per vehicle per frame while its centre is in the recorded segment (frame
     from 0, vid, u, v, a, y, vy, ay), vehicles one row per vehicle that entered (vid, road 0/1 for
@@ -331,27 +373,42 @@ def simulate(cfg: SyntheticConfig, rngs: list[np.random.Generator]) -> list[tupl
             n_entered += len(entered)
             entered_all.append(fleet.take(new))
             for rec, keys in _by_recording(entered, 2 * n_lanes):
-                next_in[keys] += np.maximum(rngs[rec].exponential(3600.0 / cfg.demand_veh_h_lane, len(keys)), 0.5)
+                next_in[keys] += np.maximum(
+                    rngs[rec].exponential(3600.0 / cfg.demand_veh_h_lane, len(keys)), 0.5
+                )
     return _split(_states_table(states), _vehicles_table(entered_all), len(rngs))
 
 
 def _states_table(states: list[tuple[np.ndarray, ...]]) -> pl.DataFrame:
     names = ("frame", "rec", "vid", "u", "v", "a", "y", "vy", "ay")
-    cols = [np.concatenate([s[i] for s in states]) if states else np.zeros(0) for i in range(len(names))]
+    cols = [
+        np.concatenate([s[i] for s in states]) if states else np.zeros(0) for i in range(len(names))
+    ]
     return pl.DataFrame(dict(zip(names, cols, strict=True))).with_columns(
-        pl.col("frame", "rec", "vid").cast(pl.Int64))
+        pl.col("frame", "rec", "vid").cast(pl.Int64)
+    )
 
 
 def _vehicles_table(fleets: list[_Fleet]) -> pl.DataFrame:
     cols = ("vid", "road", "truck", "length", "width")
     data = {c: np.concatenate([getattr(f, c) for f in fleets]) if fleets else [] for c in cols}
     return pl.DataFrame(data).with_columns(
-        pl.col("vid").cast(pl.Int64), pl.col("road").cast(pl.Int64), pl.col("truck").cast(pl.Boolean),
-        pl.col("length", "width").cast(pl.Float64))
+        pl.col("vid").cast(pl.Int64),
+        pl.col("road").cast(pl.Int64),
+        pl.col("truck").cast(pl.Boolean),
+        pl.col("length", "width").cast(pl.Float64),
+    )
 
 
-def _split(states: pl.DataFrame, vehicles: pl.DataFrame, n: int) -> list[tuple[pl.DataFrame, pl.DataFrame]]:
+def _split(
+    states: pl.DataFrame, vehicles: pl.DataFrame, n: int
+) -> list[tuple[pl.DataFrame, pl.DataFrame]]:
     """Per recording: its states (without rec) and its vehicles (road as 0/1 direction index)."""
     vehicles = vehicles.with_columns(rec=pl.col("road") // 2, road=pl.col("road") % 2)
-    return [(states.filter(pl.col("rec") == k).drop("rec"),
-             vehicles.filter(pl.col("rec") == k).drop("rec")) for k in range(n)]
+    return [
+        (
+            states.filter(pl.col("rec") == k).drop("rec"),
+            vehicles.filter(pl.col("rec") == k).drop("rec"),
+        )
+        for k in range(n)
+    ]

@@ -16,7 +16,8 @@ def trace_per_style(rollouts: pl.DataFrame, controllers: tuple[str, ...]) -> dic
         .agg(pl.col("controller").n_unique().alias("n_ctrl"), pl.col("step").max().alias("steps"))
         .filter(pl.col("n_ctrl") == len(controllers))
         .sort(["style", "steps", "trace_id"], descending=[False, True, False])
-        .group_by("style", maintain_order=True).first()
+        .group_by("style", maintain_order=True)
+        .first()
     )
     picked = dict(zip(have["style"].to_list(), have["trace_id"].to_list(), strict=True))
     return {s: picked[s] for s in STYLES if s in picked}

@@ -22,11 +22,20 @@ def write_table_artefact(run: Run, name: str, table: pl.DataFrame) -> Path:
 def _flatten(paper: dict, depth: int) -> list[tuple]:
     if depth == 1:
         return [(k, float(v)) for k, v in paper.items() if isinstance(v, (int, float))]
-    return [(k, *rest) for k, sub in paper.items() if isinstance(sub, dict) for rest in _flatten(sub, depth - 1)]
+    return [
+        (k, *rest)
+        for k, sub in paper.items()
+        if isinstance(sub, dict)
+        for rest in _flatten(sub, depth - 1)
+    ]
 
 
-def with_paper(table: pl.DataFrame, paper: dict, key_cols: tuple[str, ...], name: str) -> pl.DataFrame:
+def with_paper(
+    table: pl.DataFrame, paper: dict, key_cols: tuple[str, ...], name: str
+) -> pl.DataFrame:
     """Left-join column `name`: the paper's value for each row's key (`paper` nested by key_cols)."""
     rows = _flatten(paper, len(key_cols))
-    ref = pl.DataFrame(rows, schema=[*key_cols, name], orient="row").with_columns(pl.col(name).cast(pl.Float64))
+    ref = pl.DataFrame(rows, schema=[*key_cols, name], orient="row").with_columns(
+        pl.col(name).cast(pl.Float64)
+    )
     return table.join(ref, on=list(key_cols), how="left")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aa_viz.evaluate_agents import summary
+from aa_viz.control.agent_evaluation import summary
 from aa_viz.runs import Run
 from gallery._script import run_script
 from gallery._tables import write_table_artefact
@@ -15,7 +15,9 @@ NAME = "agents_table"
 
 
 def make(run: Run) -> list[Path]:
-    return [write_table_artefact(run, NAME, summary(run.read("eval_agents", needed_by=f"table {NAME}")))]
+    return [
+        write_table_artefact(run, NAME, summary(run.read("eval_agents", needed_by=f"table {NAME}")))
+    ]
 
 
 if __name__ == "__main__":

@@ -14,7 +14,11 @@ NAME = "closed_loop_table"
 
 
 def make(run: Run) -> list[Path]:
-    return [write_table_artefact(run, NAME, run.read("eval_closed_loop_summary", needed_by=f"table {NAME}"))]
+    return [
+        write_table_artefact(
+            run, NAME, run.read("eval_closed_loop_summary", needed_by=f"table {NAME}")
+        )
+    ]
 
 
 if __name__ == "__main__":

@@ -6,8 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aa_viz import figures
 from aa_viz.runs import Run
+from aa_viz.sinks import figures
 from gallery._script import run_script
 from gallery._tables import write_table_artefact
 
@@ -16,8 +16,10 @@ NAME = "cross_style"
 
 def make(run: Run) -> list[Path]:
     cross = run.read("eval_cross_style", needed_by=f"figure {NAME}")
-    return [write_table_artefact(run, NAME, cross),
-            *run.write_figure(figures.cross_style_matrix(cross, "headway_rmse"), NAME)]
+    return [
+        write_table_artefact(run, NAME, cross),
+        *run.write_figure(figures.cross_style_matrix(cross, "headway_rmse"), NAME),
+    ]
 
 
 if __name__ == "__main__":

@@ -6,18 +6,20 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aa_viz import figures
 from aa_viz.runs import Run
+from aa_viz.sinks import figures
 from gallery._pick import trace_per_style
 from gallery._script import run_script
 
 NAME = "driver_predictions"
-CONTROLLERS = ("human", "dnn", "idm", "idm_mae", "gipps")
+BASELINES = ("human", "dnn", "idm", "idm_mae", "gipps")
 
 
 def make(run: Run) -> list[Path]:
     rollouts = run.read("rollouts", needed_by=f"figure {NAME}")
-    return run.write_figure(figures.driver_predictions(rollouts, trace_per_style(rollouts, CONTROLLERS)), NAME)
+    return run.write_figure(
+        figures.driver_predictions(rollouts, trace_per_style(rollouts, BASELINES)), NAME
+    )
 
 
 if __name__ == "__main__":

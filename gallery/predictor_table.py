@@ -8,8 +8,9 @@ from pathlib import Path
 
 import polars as pl
 
-from aa_viz import figures, paper
+from aa_viz import paper
 from aa_viz.runs import Run
+from aa_viz.sinks import figures
 from gallery._script import run_script
 from gallery._tables import with_paper, write_table_artefact
 
@@ -23,8 +24,10 @@ def table(run: Run) -> pl.DataFrame:
 
 def make(run: Run) -> list[Path]:
     t = table(run)
-    return [write_table_artefact(run, NAME, t),
-            *run.write_figure(figures.predictor_errors(t, paper.MAE), "predictor_errors")]
+    return [
+        write_table_artefact(run, NAME, t),
+        *run.write_figure(figures.predictor_errors(t, paper.MAE), "predictor_errors"),
+    ]
 
 
 if __name__ == "__main__":

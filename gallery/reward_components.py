@@ -6,9 +6,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aa_viz import figures
-from aa_viz.rewards import RewardConfig
+from aa_viz.driving.rewards import RewardConfig
 from aa_viz.runs import Run
+from aa_viz.sinks import figures
 from gallery._script import run_script
 
 NAME = "reward_components"

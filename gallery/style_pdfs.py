@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aa_viz import figures
 from aa_viz.runs import Run
-from aa_viz.styles import style_statistics
+from aa_viz.sinks import figures
+from aa_viz.styles.statistics import style_statistics
 from gallery._script import run_script
 
 NAME = "style_pdfs"
@@ -15,7 +15,9 @@ NAME = "style_pdfs"
 
 def make(run: Run) -> list[Path]:
     stats = style_statistics(run.scan("tags", needed_by=f"figure {NAME}"))
-    return run.write_figure(figures.style_pdfs(stats.accel_pdf, stats.headway_pdf, stats.summary), NAME)
+    return run.write_figure(
+        figures.style_pdfs(stats.accel_pdf, stats.headway_pdf, stats.summary), NAME
+    )
 
 
 if __name__ == "__main__":

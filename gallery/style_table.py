@@ -10,7 +10,7 @@ import polars as pl
 
 from aa_viz import paper
 from aa_viz.runs import Run
-from aa_viz.styles import style_statistics
+from aa_viz.styles.statistics import style_statistics
 from gallery._script import run_script
 from gallery._tables import with_paper, write_table_artefact
 
@@ -23,7 +23,12 @@ def table(run: Run) -> pl.DataFrame:
     summary = with_paper(summary, paper.SHARE_BRAKING, ("style",), "paper_share_braking")
     summary = with_paper(summary, paper.SHARE_ACCELERATING, ("style",), "paper_share_accelerating")
     summary = with_paper(summary, paper.ACCEL_MODE, ("style",), "paper_accel_mode")
-    modes = pl.DataFrame({"style": list(paper.HEADWAY_MODE_TEXT), "paper_headway_mode": list(paper.HEADWAY_MODE_TEXT.values())})
+    modes = pl.DataFrame(
+        {
+            "style": list(paper.HEADWAY_MODE_TEXT),
+            "paper_headway_mode": list(paper.HEADWAY_MODE_TEXT.values()),
+        }
+    )
     return summary.join(modes, on="style", how="left")
 
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import polars as pl
 
-from aa_viz import figures
-from aa_viz.agents.train import all_metrics
+from aa_viz.control.trainer import all_metrics
 from aa_viz.errors import RunError
 from aa_viz.runs import Run
+from aa_viz.sinks import figures
 from gallery._script import run_script
 
 NAME = "training_curves"
@@ -21,7 +21,11 @@ def evaluations(run: Run) -> pl.DataFrame:
     """The evaluation rows of the constrained (cdrl) agents."""
     metrics = all_metrics(run)
     if metrics.height == 0:
-        raise RunError(str(run.path / "agents"), "holds no training metrics", "run `aa-viz train-agents RUN` first")
+        raise RunError(
+            str(run.path / "agents"),
+            "holds no training metrics",
+            "run `aa-viz train-agents RUN` first",
+        )
     return metrics.filter((pl.col("kind") == "eval") & (pl.col("controller") == "cdrl"))
 
 

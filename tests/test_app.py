@@ -12,9 +12,10 @@ import pytest
 from explorer_run import ATTRIBUTION, write_tiny_run
 from streamlit.testing.v1 import AppTest
 
-from aa_viz import explore
+from aa_viz import pipeline
 from aa_viz.commands import app as app_command
 from aa_viz.errors import OptionError, RunError
+from aa_viz.sinks import explorer
 from apps import cached, serve
 
 EXPLORER = Path(__file__).resolve().parents[1] / "apps" / "explorer.py"
@@ -142,7 +143,7 @@ def test_opens_on_the_bundled_sample_built_once(tmp_path, monkeypatch):
     assert metrics(at)["source"] == "sample"
     assert any("Open ACC" in m.value for m in at.markdown)
     built = (sample / "tags.parquet").stat().st_mtime_ns
-    assert explore.sample_run().path == sample
+    assert pipeline.sample_run().path == sample
     assert (sample / "tags.parquet").stat().st_mtime_ns == built
 
 
@@ -183,7 +184,7 @@ def test_warm_up_fills_every_cache_the_first_render_reads(tmp_path, monkeypatch)
         raise AssertionError("the first render computed instead of reading the warmed caches")
 
     for name in ("load_view", "filter_choices", "style_view"):
-        monkeypatch.setattr(explore, name, computed)
+        monkeypatch.setattr(explorer, name, computed)
     at = open_app(fresh)
     assert metrics(at) == {
         "aggressive actions": "3",

@@ -7,7 +7,7 @@ import pytest
 from explorer_run import ATTRIBUTION, write_tiny_run
 from playwright.sync_api import expect
 
-from apps.browser import chromium_page, explorer_server, wait_charts, wait_idle
+from tests.browser import chromium_page, explorer_server, wait_charts, wait_idle
 
 pytestmark = pytest.mark.browser
 
@@ -46,6 +46,8 @@ def test_filter_and_trace_pick_in_chromium(tmp_path):
 
         page.get_by_role("link", name="Data").click()
         page.get_by_text(ATTRIBUTION).wait_for()
-        expect(page.get_by_test_id("stDataFrame")).to_have_count(3)  # tables, ingest counts, history
+        expect(page.get_by_test_id("stDataFrame")).to_have_count(
+            3
+        )  # tables, ingest counts, history
         page.screenshot(path=tmp_path / "data.png", full_page=True)
     assert (tmp_path / "traces.png").stat().st_size > 10_000

@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from aa_viz.config import CalibrationConfig
+from aa_viz.data.batches import batch_traces
 from aa_viz.errors import ModelFileError, OptionError
-from aa_viz.models.calibrate import (
+from aa_viz.predictors.calibrate import (
     closed_loop_loss,
     fit_closed_loop,
     fit_open_loop,
@@ -19,22 +20,30 @@ from aa_viz.models.calibrate import (
     open_loop_loss,
     save_calibration,
 )
-from aa_viz.models.gipps import GippsParams
-from aa_viz.models.idm import IDMParams
-from aa_viz.synthetic_traces import idm_tags
-from aa_viz.traces import batch_traces
+from aa_viz.predictors.gipps import GippsParams
+from aa_viz.predictors.idm import IDMParams
+from aa_viz.predictors.synthetic_traces import idm_tags
 
 TRUE = IDMParams(v0=30.0, T=1.2, s0=3.0, a=1.4, b=2.0)
 FAST = CalibrationConfig(population=24, generations=30, polish_iterations=200)
 
 
 def tensors(rows: pl.DataFrame) -> dict[str, torch.Tensor]:
-    return {c: torch.from_numpy(rows[c].to_numpy(writable=True)) for c in ("ego_v", "gap", "rel_v", "ego_a")}
+    return {
+        c: torch.from_numpy(rows[c].to_numpy(writable=True))
+        for c in ("ego_v", "gap", "rel_v", "ego_a")
+    }
 
 
 @pytest.fixture(scope="module")
 def rows():
-    tags, _ = idm_tags(n_traces=12, steps=200, noise=0.1, seed=5, params=dict.fromkeys(("aggressive", "normal", "conservative"), TRUE))
+    tags, _ = idm_tags(
+        n_traces=12,
+        steps=200,
+        noise=0.1,
+        seed=5,
+        params=dict.fromkeys(("aggressive", "normal", "conservative"), TRUE),
+    )
     return tags
 
 
@@ -80,7 +89,12 @@ def test_closed_loop_recovers_spacing(rows):
 
 
 def test_json_round_trip_and_bad_files(rows, tmp_path):
-    cal = fit_open_loop("idm", rows, CalibrationConfig(population=8, generations=2, polish_iterations=0), progress=False)
+    cal = fit_open_loop(
+        "idm",
+        rows,
+        CalibrationConfig(population=8, generations=2, polish_iterations=0),
+        progress=False,
+    )
     path = save_calibration(tmp_path / "idm_mae_normal.json", cal, "normal")
     assert load_calibration(path) == cal
     with pytest.raises(ModelFileError, match="does not exist"):

@@ -12,9 +12,9 @@ import torch
 from agent_data import HeadwaySeeker, following
 
 from aa_viz.config import EnvConfig
-from aa_viz.env import BatchedCarFollowingEnv, CarFollowingEnv, delta_a_limit, run_episodes
-from aa_viz.rewards import comfort, human_similarity
-from aa_viz.traces import batch_traces
+from aa_viz.control.env import BatchedCarFollowingEnv, CarFollowingEnv, delta_a_limit, run_episodes
+from aa_viz.data.batches import batch_traces
+from aa_viz.driving.rewards import comfort, human_similarity
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,11 @@ def traces():
 def test_one_step_by_hand(traces):
     env = BatchedCarFollowingEnv(traces, HeadwaySeeker(), 1)
     obs = env.reset(traces=torch.tensor([0]))
-    x0, v0, lead_v0 = float(traces["ego_x"][0, 0]), float(traces["ego_v"][0, 0]), float(traces["lead_v"][0, 0])
+    x0, v0, lead_v0 = (
+        float(traces["ego_x"][0, 0]),
+        float(traces["ego_v"][0, 0]),
+        float(traces["lead_v"][0, 0]),
+    )
     gap0 = float(traces["lead_x"][0, 0]) - x0 - 4.5
     assert obs[0].tolist() == pytest.approx([0.0, gap0 / v0, v0, lead_v0 - v0, 0.0, 0.0])
     a_pred = 1.0 * (gap0 / v0 - 1.5) + 0.5 * (lead_v0 - v0)
@@ -50,7 +54,9 @@ def test_action_change_is_limited_and_bounded(traces):
     env.limit = delta_a_limit(EnvConfig(), 0)  # curriculum start: any change within [-4, 4]
     res = env.step(torch.tensor([9.0, -9.0, 0.1]))
     assert res.info["accel"].tolist() == pytest.approx([4.0, -4.0, 0.1])
-    assert res.info["jerk"].tolist() == pytest.approx([(4.0 - 0.48) / 0.08, (-4.0 + 0.48) / 0.08, 0.0])
+    assert res.info["jerk"].tolist() == pytest.approx(
+        [(4.0 - 0.48) / 0.08, (-4.0 + 0.48) / 0.08, 0.0]
+    )
 
 
 def test_curriculum_schedule():
@@ -58,7 +64,9 @@ def test_curriculum_schedule():
     assert delta_a_limit(cfg, 0) == 8.0 and delta_a_limit(cfg, 99) == 8.0
     assert delta_a_limit(cfg, 100) == pytest.approx(8.0)
     assert delta_a_limit(cfg, 200) == pytest.approx((8.0 + 0.24) / 2)
-    assert delta_a_limit(cfg, 300) == pytest.approx(0.24) and delta_a_limit(cfg, 10_000) == pytest.approx(0.24)
+    assert delta_a_limit(cfg, 300) == pytest.approx(0.24) and delta_a_limit(
+        cfg, 10_000
+    ) == pytest.approx(0.24)
     switched = EnvConfig(limit_start_episode=5, limit_ramp_episodes=0)
     assert delta_a_limit(switched, 4) == 8.0 and delta_a_limit(switched, 5) == 0.24
     limits = [delta_a_limit(cfg, e) for e in range(0, 400, 7)]
@@ -75,7 +83,9 @@ def test_collision_ends_the_episode_with_cost_one():
             break
     assert bool(res.terminated[0]) and not bool(res.truncated[0])
     assert float(res.cost[0]) == 1.0 and float(res.info["gap"][0]) <= 0.0
-    assert float(res.info["avoidable_cost"][0]) == 1.0  # a collision always counts, recovered or not
+    assert (
+        float(res.info["avoidable_cost"][0]) == 1.0
+    )  # a collision always counts, recovered or not
     frozen = env.step(torch.tensor([4.0]))
     assert not bool(frozen.active[0]) and float(frozen.reward[0]) == 0.0
 
@@ -94,12 +104,16 @@ def test_violations_count_as_avoidable_only_after_the_headway_recovered():
             break
     first_ok = costs.index(0.0)
     assert first_ok > 0 and costs[first_ok:].count(1.0) > 0  # both kinds of violation happen
-    assert avoidable[:first_ok] == [0.0] * first_ok  # not the agent's doing: inherited from the data
+    assert (
+        avoidable[:first_ok] == [0.0] * first_ok
+    )  # not the agent's doing: inherited from the data
     assert avoidable[first_ok:] == costs[first_ok:]  # from recovery on, every violation counts
 
 
 def test_cost_margin_tightens_the_cost_but_not_the_reported_violation():
-    near = batch_traces(following(n_traces=1, steps=30, headway0=1.05))  # between omega and omega + margin
+    near = batch_traces(
+        following(n_traces=1, steps=30, headway0=1.05)
+    )  # between omega and omega + margin
     env = BatchedCarFollowingEnv(near, HeadwaySeeker(), 1, EnvConfig(cost_margin=0.1))
     obs = env.reset(traces=torch.tensor([0]))
     assert float(obs[0, 5]) == 1.0  # psi in the state is the agent's own (tightened) cost
@@ -140,7 +154,9 @@ def test_gym_env_gives_the_batched_trajectories(traces):
         assert truncated and k + 1 == int(traces.lengths[i]) - 1
 
 
-@pytest.mark.filterwarnings("ignore:.*(infinity|symmetric and normalized).*")  # advice: physical units kept
+@pytest.mark.filterwarnings(
+    "ignore:.*(infinity|symmetric and normalized).*"
+)  # advice: physical units kept
 def test_gym_env_passes_the_gymnasium_checker(traces):
     from gymnasium.utils.env_checker import check_env
 
@@ -158,7 +174,9 @@ def test_windowed_episodes_start_from_the_human_state(traces):
     env = BatchedCarFollowingEnv(traces, HeadwaySeeker(), 64, EnvConfig(episode_steps=10))
     torch.manual_seed(5)
     env.reset()
-    assert bool(((env.end - env.k) <= 10).all()) and bool((env.end <= traces.lengths[env.trace] - 1).all())
+    assert bool(((env.end - env.k) <= 10).all()) and bool(
+        (env.end <= traces.lengths[env.trace] - 1).all()
+    )
     assert int(env.k.max()) > 0  # random starts, not only step 0
     torch.testing.assert_close(env.ego_v, traces["ego_v"][env.trace, env.k])
     torch.testing.assert_close(env.ego_x, traces["ego_x"][env.trace, env.k])

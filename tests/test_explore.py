@@ -1,4 +1,4 @@
-"""The explorer's data logic (aa_viz.explore) on a hand-made tiny run: bins and densities equal
+"""The explorer's data logic (aa_viz.sinks.explorer) on a hand-made tiny run: bins and densities equal
 hand-computed values, filters change counts, trace series and tag bands cover the right samples."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from explorer_run import ATTRIBUTION, DT, write_tiny_run
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aa_viz import explore
 from aa_viz.errors import RunError
-from aa_viz.explore import ExplorerConfig, TagFilter
-from aa_viz.palette import STYLE_COLORS, style_color, style_rgb
+from aa_viz.sinks import explorer
+from aa_viz.sinks.explorer import ExplorerConfig, TagFilter
+from aa_viz.sinks.palette import STYLE_COLORS, style_color, style_rgb
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def tiny(tmp_path_factory) -> str:
 
 @pytest.fixture(scope="module")
 def view(tiny) -> pl.DataFrame:
-    return explore.load_view(tiny)
+    return explorer.load_view(tiny)
 
 
 def test_default_bins_span_the_action_range_and_headways():
@@ -41,7 +41,7 @@ def test_view_joins_each_rows_trace_label(view):
 
 
 def test_filter_choices_list_what_the_run_holds(view):
-    choices = explore.filter_choices(view)
+    choices = explorer.filter_choices(view)
     assert choices.recordings == ("01", "02")
     assert choices.vehicle_classes == ("car", "truck")
     assert choices.labels == ("aggressive", "conservative", "normal")
@@ -61,14 +61,14 @@ def test_filter_choices_list_what_the_run_holds(view):
     ],
 )
 def test_filters_keep_the_matching_rows(view, chosen, rows):
-    assert explore.apply_filter(view, chosen).collect().height == rows
+    assert explorer.apply_filter(view, chosen).collect().height == rows
 
 
 def test_style_view_densities_equal_hand_computed_values(view):
     cfg = ExplorerConfig(
         accel_min=-0.4, accel_max=0.4, accel_bin=0.2, headway_max=2.5, headway_bin=0.5
     )
-    shown = explore.style_view(view, TagFilter(), cfg)
+    shown = explorer.style_view(view, TagFilter(), cfg)
     assert (shown.n_rows, shown.n_traces) == (10, 3)
     accel = {
         (r["style"], round(r["bin_left"], 6)): r["density"]
@@ -94,7 +94,7 @@ def test_style_view_densities_equal_hand_computed_values(view):
 
 
 def test_a_filter_changes_the_style_counts(view):
-    shown = explore.style_view(view, TagFilter(recordings=("02",)), ExplorerConfig())
+    shown = explorer.style_view(view, TagFilter(recordings=("02",)), ExplorerConfig())
     counts = dict(shown.stats.summary.select("style", "n_tags").iter_rows())
     assert (shown.n_rows, shown.n_traces) == (3, 1)
     assert counts == {"aggressive": 0, "normal": 2, "conservative": 1}
@@ -113,7 +113,7 @@ def test_summary_markdown_formats_counts_shares_and_missing_modes():
             "headway_mode": [0.95, None],
         }
     )
-    lines = explore.summary_markdown(summary).splitlines()
+    lines = explorer.summary_markdown(summary).splitlines()
     assert lines[0] == (
         "| style | actions | of all | double | braking | accel. | a mode [m/s²] | headway mode [s] |"
     )
@@ -123,30 +123,30 @@ def test_summary_markdown_formats_counts_shares_and_missing_modes():
 
 
 def test_find_traces_searches_ids_case_insensitively_and_by_label(tiny):
-    assert explore.find_traces(tiny, "01:").get_column("trace_id").to_list() == [
+    assert explorer.find_traces(tiny, "01:").get_column("trace_id").to_list() == [
         "tiny:01:1:0",
         "tiny:01:2:0",
     ]
-    assert explore.find_traces(tiny, "TINY:02").get_column("trace_id").to_list() == ["tiny:02:3:0"]
-    assert explore.find_traces(tiny, labels=("conservative",)).get_column("trace_id").to_list() == [
-        "tiny:01:2:0"
-    ]
-    assert explore.find_traces(tiny, limit=2).height == 2
-    assert explore.find_traces(tiny, "no such trace").is_empty()
+    assert explorer.find_traces(tiny, "TINY:02").get_column("trace_id").to_list() == ["tiny:02:3:0"]
+    assert explorer.find_traces(tiny, labels=("conservative",)).get_column(
+        "trace_id"
+    ).to_list() == ["tiny:01:2:0"]
+    assert explorer.find_traces(tiny, limit=2).height == 2
+    assert explorer.find_traces(tiny, "no such trace").is_empty()
 
 
 def test_trace_series_has_every_panel_and_thins_long_traces(tiny):
-    rows = explore.trace_rows(tiny, "tiny:01:1:0")
-    series = explore.trace_series(rows, ExplorerConfig())
+    rows = explorer.trace_rows(tiny, "tiny:01:1:0")
+    series = explorer.trace_series(rows, ExplorerConfig())
     assert series.height == 4 * 6
     speed = series.filter(panel="speed [m/s]", series="lead").get_column("value").to_list()
     assert speed == [20.5, 20.5, 21.5, 21.5]
-    thinned = explore.trace_series(rows, ExplorerConfig(max_trace_points=2))
+    thinned = explorer.trace_series(rows, ExplorerConfig(max_trace_points=2))
     assert thinned.filter(panel="gap [m]").get_column("t").to_list() == pytest.approx([0.0, 2 * DT])
 
 
 def test_tag_bands_of_a_trace_equal_hand_computed_stretches(tiny):
-    bands = explore.tag_bands(explore.trace_rows(tiny, "tiny:01:1:0"))
+    bands = explorer.tag_bands(explorer.trace_rows(tiny, "tiny:01:1:0"))
     assert bands.get_column("style").to_list() == ["aggressive", "normal"]
     assert bands.get_column("t_start").to_list() == pytest.approx([0.0, 2 * DT])
     assert bands.get_column("t_end").to_list() == pytest.approx([3 * DT, 4 * DT])
@@ -163,7 +163,7 @@ def test_tag_bands_cover_exactly_the_tagged_samples(flags):
             "is_conservative": [f[2] for f in flags],
         }
     )
-    bands = explore.tag_bands(rows)
+    bands = explorer.tag_bands(rows)
     for i, style in enumerate(("aggressive", "normal", "conservative")):
         mine = bands.filter(style=style).sort("t_start")
         covered = ((mine["t_end"] - mine["t_start"]) / DT).round().sum()
@@ -173,38 +173,38 @@ def test_tag_bands_cover_exactly_the_tagged_samples(flags):
 
 def test_unknown_trace_is_a_run_error(tiny):
     with pytest.raises(RunError, match="trace_id 'nope'"):
-        explore.trace_rows(tiny, "nope")
+        explorer.trace_rows(tiny, "nope")
 
 
 def test_open_run_names_the_missing_folder_or_table(tmp_path):
     with pytest.raises(RunError, match="does not exist"):
-        explore.open_run(tmp_path / "missing")
+        explorer.open_run(tmp_path / "missing")
     (tmp_path / "untagged").mkdir()
     with pytest.raises(RunError, match="aa-viz classify"):
-        explore.open_run(tmp_path / "untagged")
+        explorer.open_run(tmp_path / "untagged")
 
 
 def test_data_page_reads_tables_counts_and_attribution(tiny):
-    assert dict(explore.table_rows(tiny).iter_rows()) == {
+    assert dict(explorer.table_rows(tiny).iter_rows()) == {
         "following": 10,
         "tags": 10,
         "trace_styles": 3,
     }
-    step = explore.ingest_step(tiny)
-    assert explore.data_source(step) == "tiny"
-    assert explore.attribution(step) == ATTRIBUTION
-    counts = explore.ingest_counts(step)
+    step = explorer.ingest_step(tiny)
+    assert explorer.data_source(step) == "tiny"
+    assert explorer.attribution(step) == ATTRIBUTION
+    counts = explorer.ingest_counts(step)
     assert counts.get_column("filter").to_list() == ["raw pairs", "min duration", "lane changes"]
     assert counts.get_column("rows").to_list() == ["40", "20", "10"]
-    assert explore.run_steps(tiny).get_column("command").to_list() == ["ingest"]
+    assert explorer.run_steps(tiny).get_column("command").to_list() == ["ingest"]
 
 
 def test_ingest_counts_accept_lists_and_nested_tables():
-    listed = explore.ingest_counts({"counts": [{"filter": "speed", "rows": 5}]})
+    listed = explorer.ingest_counts({"counts": [{"filter": "speed", "rows": 5}]})
     assert listed.to_dicts() == [{"filter": "speed", "rows": 5}]
-    nested = explore.ingest_counts({"counts": {"speed": {"rows": 5, "traces": 1}}})
+    nested = explorer.ingest_counts({"counts": {"speed": {"rows": 5, "traces": 1}}})
     assert nested.to_dicts() == [{"filter": "speed", "rows": 5, "traces": 1}]
-    assert explore.ingest_counts({}).is_empty()
+    assert explorer.ingest_counts({}).is_empty()
 
 
 def test_palette_is_okabe_ito_and_grey_for_unlabelled():

@@ -12,13 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aa_viz import following
-from aa_viz import ingest as ingest_module
 from aa_viz.config import FollowingConfig
+from aa_viz.data import extract as following
+from aa_viz.data import ingest as ingest_module
+from aa_viz.data.extract import extract_batches, extract_following
 from aa_viz.errors import OptionError
-from aa_viz.following import extract_batches, extract_following, pairs_from_tracks
 from data_adapters import highd
 from data_adapters.errors import DuplicateKeyError, EmptySelectionError, InvalidValueError
+from data_adapters.pairing import pairs_from_tracks
 from data_adapters.schema import FOLLOWING, PAIRS, PairData, conform
 
 FIXTURE = Path(__file__).parent / "fixtures" / "highd"

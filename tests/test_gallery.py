@@ -9,10 +9,12 @@ import numpy as np
 import polars as pl
 import pytest
 
-from aa_viz import figures, paper
+from aa_viz import paper
 from aa_viz.cli import main
 from aa_viz.runs import Run
-from aa_viz.styles import classify, style_statistics
+from aa_viz.sinks import figures
+from aa_viz.styles.classify import classify
+from aa_viz.styles.statistics import style_statistics
 from data_adapters.schema import ROLLOUT
 from gallery import ARTEFACTS
 from gallery._pick import trace_per_style
@@ -23,11 +25,17 @@ CONTROLLERS = ("human", "dnn", "idm", "idm_mae", "gipps", "cdrl", "ego_drl")
 
 def _tags(n: int = 3000) -> pl.DataFrame:
     rng = np.random.default_rng(0)
-    rows = pl.DataFrame({
-        "trace_id": np.repeat(list(STYLE_OF), n // 3), "step": np.tile(np.arange(n // 3), 3),
-        "headway": rng.uniform(0.5, 3.0, n), "rel_v": rng.normal(0, 1, n),
-        "ego_a": rng.normal(0, 0.5, n), "lead_a": rng.normal(0, 0.5, n), "ego_v": rng.uniform(8, 30, n),
-    })
+    rows = pl.DataFrame(
+        {
+            "trace_id": np.repeat(list(STYLE_OF), n // 3),
+            "step": np.tile(np.arange(n // 3), 3),
+            "headway": rng.uniform(0.5, 3.0, n),
+            "rel_v": rng.normal(0, 1, n),
+            "ego_a": rng.normal(0, 0.5, n),
+            "lead_a": rng.normal(0, 0.5, n),
+            "ego_v": rng.uniform(8, 30, n),
+        }
+    )
     return classify(rows).collect()
 
 
@@ -37,13 +45,30 @@ def _rollouts() -> pl.DataFrame:
         for j, controller in enumerate(CONTROLLERS):
             step = np.arange(20 + 5 * k)
             agent = controller in ("cdrl", "ego_drl")
-            parts.append(pl.DataFrame({
-                "trace_id": trace, "controller": controller, "style": style, "step": step, "t": step * 0.08,
-                "ego_x": step * 2.0, "ego_v": 20.0, "ego_a": 0.01 * j * step, "lead_x": 30 + step * 2.0,
-                "lead_v": 20.0, "lead_a": 0.0, "gap": 25.0 + j, "headway": 1.0 + 0.1 * j + 0.01 * step,
-                "jerk": 0.0, "reward_human": None if controller == "human" else 1.0 - 0.01 * step,
-                "reward_comfort": 0.0, "cost": 0.0, "lagrange": 0.2 if agent else None,
-            }).select([pl.col(c).cast(t) for c, t in ROLLOUT.items()]))
+            parts.append(
+                pl.DataFrame(
+                    {
+                        "trace_id": trace,
+                        "controller": controller,
+                        "style": style,
+                        "step": step,
+                        "t": step * 0.08,
+                        "ego_x": step * 2.0,
+                        "ego_v": 20.0,
+                        "ego_a": 0.01 * j * step,
+                        "lead_x": 30 + step * 2.0,
+                        "lead_v": 20.0,
+                        "lead_a": 0.0,
+                        "gap": 25.0 + j,
+                        "headway": 1.0 + 0.1 * j + 0.01 * step,
+                        "jerk": 0.0,
+                        "reward_human": None if controller == "human" else 1.0 - 0.01 * step,
+                        "reward_comfort": 0.0,
+                        "cost": 0.0,
+                        "lagrange": 0.2 if agent else None,
+                    }
+                ).select([pl.col(c).cast(t) for c, t in ROLLOUT.items()])
+            )
     return pl.concat(parts)
 
 
@@ -52,34 +77,76 @@ def run(tmp_path) -> Run:
     run = Run.create(tmp_path / "run")
     run.write_table("tags", _tags())
     run.write_table("rollouts", _rollouts())
-    run.write_table("eval_open_loop", pl.DataFrame({
-        "style": [s for s in STYLE_OF.values() for _ in range(4)],
-        "model": ["dnn", "idm", "idm_mae", "gipps"] * 3,
-        "mae": [0.12, 1.9, 0.4, 0.6] * 3, "share_under_0_21": [0.8, 0.1, 0.3, 0.2] * 3,
-        "p80_error": [0.2, 2.5, 0.6, 0.8] * 3,
-    }))
-    run.write_table("eval_closed_loop_summary", pl.DataFrame({
-        "style": ["normal"], "controller": ["dnn"], "spacing_rmse": [1.5], "min_headway": [1.2]}))
-    run.write_table("eval_cross_style", pl.DataFrame({
-        "regressor_style": [r for r in STYLE_OF.values() for _ in range(3)],
-        "trace_style": list(STYLE_OF.values()) * 3,
-        "headway_rmse": [0.1, 0.5, 0.9, 0.4, 0.1, 0.3, 0.8, 0.4, 0.1],
-    }))
-    run.write_table("eval_agents", pl.DataFrame({
-        "controller": ["cdrl", "cdrl", "ego_drl"], "style": ["aggressive", "normal", "aggressive"],
-        "trace_id": ["t:agg", "t:nrm", "t:agg"], "n_steps": [20, 25, 20], "rmse_to_regressor": [0.3, 0.05, 0.2],
-        "n_violations": [0, 0, 7], "violation_share": [0.0, 0.0, 0.35], "starts_in_violation": [False, False, True],
-        "n_violations_after_recovery": [0, 0, 5], "min_headway": [1.05, 1.4, 0.8],
-        "rms_jerk": [0.5, 0.4, 0.9], "spacing_rmse": [2.0, 1.0, 3.0], "lagrange": [0.3, 0.0, 0.0],
-    }))
+    run.write_table(
+        "eval_open_loop",
+        pl.DataFrame(
+            {
+                "style": [s for s in STYLE_OF.values() for _ in range(4)],
+                "model": ["dnn", "idm", "idm_mae", "gipps"] * 3,
+                "mae": [0.12, 1.9, 0.4, 0.6] * 3,
+                "share_under_0_21": [0.8, 0.1, 0.3, 0.2] * 3,
+                "p80_error": [0.2, 2.5, 0.6, 0.8] * 3,
+            }
+        ),
+    )
+    run.write_table(
+        "eval_closed_loop_summary",
+        pl.DataFrame(
+            {
+                "style": ["normal"],
+                "controller": ["dnn"],
+                "spacing_rmse": [1.5],
+                "min_headway": [1.2],
+            }
+        ),
+    )
+    run.write_table(
+        "eval_cross_style",
+        pl.DataFrame(
+            {
+                "regressor_style": [r for r in STYLE_OF.values() for _ in range(3)],
+                "trace_style": list(STYLE_OF.values()) * 3,
+                "headway_rmse": [0.1, 0.5, 0.9, 0.4, 0.1, 0.3, 0.8, 0.4, 0.1],
+            }
+        ),
+    )
+    run.write_table(
+        "eval_agents",
+        pl.DataFrame(
+            {
+                "controller": ["cdrl", "cdrl", "ego_drl"],
+                "style": ["aggressive", "normal", "aggressive"],
+                "trace_id": ["t:agg", "t:nrm", "t:agg"],
+                "n_steps": [20, 25, 20],
+                "rmse_to_regressor": [0.3, 0.05, 0.2],
+                "n_violations": [0, 0, 7],
+                "violation_share": [0.0, 0.0, 0.35],
+                "starts_in_violation": [False, False, True],
+                "n_violations_after_recovery": [0, 0, 5],
+                "min_headway": [1.05, 1.4, 0.8],
+                "rms_jerk": [0.5, 0.4, 0.9],
+                "spacing_rmse": [2.0, 1.0, 3.0],
+                "lagrange": [0.3, 0.0, 0.0],
+            }
+        ),
+    )
     for style in STYLE_OF.values():
         folder = run.subdir(f"agents/{style}/cdrl")
-        pl.DataFrame({
-            "kind": ["eval"] * 3 + ["train"], "episode": [0, 100, 200, 5], "return": [-50.0, 10.0, 30.0, 1.0],
-            "violation_rate": [0.4, 0.1, 0.0, 0.2], "lambda": [0.5, 0.6, 0.3, 0.5],
-        }).write_parquet(folder / "training_metrics.parquet")
-    run.record_step("ingest", config={"source": "sample"}, counts=[{"filter": "input", "rows_left": 3000}],
-                    extra={"attribution": "Contains data from the Open ACC Database (test attribution)"})
+        pl.DataFrame(
+            {
+                "kind": ["eval"] * 3 + ["train"],
+                "episode": [0, 100, 200, 5],
+                "return": [-50.0, 10.0, 30.0, 1.0],
+                "violation_rate": [0.4, 0.1, 0.0, 0.2],
+                "lambda": [0.5, 0.6, 0.3, 0.5],
+            }
+        ).write_parquet(folder / "training_metrics.parquet")
+    run.record_step(
+        "ingest",
+        config={"source": "sample"},
+        counts=[{"filter": "input", "rows_left": 3000}],
+        extra={"attribution": "Contains data from the Open ACC Database (test attribution)"},
+    )
     return run
 
 
@@ -88,7 +155,9 @@ def test_every_artefact_writes_non_empty_files(run, name):
     paths = importlib.import_module(f"gallery.{name}").make(run)
     assert paths
     for path in paths:
-        assert path.is_file() and path.stat().st_size > (1000 if path.suffix in (".png", ".pdf") else 10)
+        assert path.is_file() and path.stat().st_size > (
+            1000 if path.suffix in (".png", ".pdf") else 10
+        )
         assert path.parent == run.path / "figures"
 
 
@@ -109,8 +178,12 @@ def test_driver_predictions_plot_rollout_series(run):
     assert traces == {v: k for k, v in STYLE_OF.items()}
     fig = figures.driver_predictions(rollouts, traces)
     headway_ax = fig.axes[0]  # first style's headway panel
-    dnn = rollouts.filter((pl.col("trace_id") == "t:agg") & (pl.col("controller") == "dnn")).sort("step")
-    line = next(li for li in headway_ax.get_lines() if li.get_label() == figures.CONTROLLER_LABELS["dnn"])
+    dnn = rollouts.filter((pl.col("trace_id") == "t:agg") & (pl.col("controller") == "dnn")).sort(
+        "step"
+    )
+    line = next(
+        li for li in headway_ax.get_lines() if li.get_label() == figures.CONTROLLER_LABELS["dnn"]
+    )
     np.testing.assert_allclose(line.get_ydata(), dnn["headway"].to_numpy())
 
 
@@ -139,7 +212,9 @@ def test_predictor_table_has_paper_values_beside_ours(run):
     t = table(run)
     row = t.filter((pl.col("style") == "normal") & (pl.col("model") == "idm_mae"))
     assert row["paper_mae"][0] == paper.MAE["normal"]["idm_mae"]
-    assert t.filter(pl.col("model") == "gipps")["paper_mae"].is_null().all()  # the paper has no Gipps
+    assert (
+        t.filter(pl.col("model") == "gipps")["paper_mae"].is_null().all()
+    )  # the paper has no Gipps
 
 
 def test_inference_figures_one_per_style_with_agent_series(run):
@@ -154,7 +229,7 @@ def test_inference_figures_one_per_style_with_agent_series(run):
 
 
 def test_report_holds_every_section_and_embeds_figures(run):
-    from gallery.report import build
+    from gallery.build_report import build
 
     html = build(run).read_text()
     for sid in ("data", "styles", "predictors", "agents", "recordings", "manifest"):
@@ -166,7 +241,7 @@ def test_report_holds_every_section_and_embeds_figures(run):
 
 
 def test_report_on_a_bare_run_says_what_is_missing(tmp_path):
-    from gallery.report import build
+    from gallery.build_report import build
 
     html = build(Run.create(tmp_path / "bare")).read_text()
     assert "aa-viz classify RUN" in html and "aa-viz evaluate RUN" in html

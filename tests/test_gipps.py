@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aa_viz.models.gipps import GippsParams, gipps_accel
+from aa_viz.predictors.gipps import GippsParams, gipps_accel
 
 
 def test_free_road_from_standstill():

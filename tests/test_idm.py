@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aa_viz.models.idm import GAP_FLOOR, IDM_PRESETS, IDMParams, idm_accel
+from aa_viz.predictors.idm import GAP_FLOOR, IDM_PRESETS, IDMParams, idm_accel
 
 
 def test_hand_computed_value():
@@ -20,7 +20,9 @@ def test_hand_computed_value():
 
 def test_presets_differ_only_in_time_gap():
     assert [IDM_PRESETS[s].T for s in ("aggressive", "normal", "conservative")] == [1.0, 1.5, 1.8]
-    assert {(p.v0, p.s0, p.a, p.b, p.delta) for p in IDM_PRESETS.values()} == {(120 / 3.6, 2.0, 1.0, 1.5, 4.0)}
+    assert {(p.v0, p.s0, p.a, p.b, p.delta) for p in IDM_PRESETS.values()} == {
+        (120 / 3.6, 2.0, 1.0, 1.5, 4.0)
+    }
 
 
 @pytest.mark.parametrize("p", list(IDM_PRESETS.values()))

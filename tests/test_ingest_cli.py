@@ -25,7 +25,9 @@ def data(tmp_path: Path) -> Path:
 
 
 def ingest(data: Path, out: Path, *extra: str) -> int:
-    return main(["ingest", "--source", "highd", "--path", str(data), "--out", str(out), *SHORT, *extra])
+    return main(
+        ["ingest", "--source", "highd", "--path", str(data), "--out", str(out), *SHORT, *extra]
+    )
 
 
 def edit_line(file: Path, line: int, column: str, value: str) -> None:
@@ -96,20 +98,32 @@ BAD_INPUTS = {
     "tracks without meta": (_missing_meta, ["01_tracksMeta.csv", "missing"]),
     "misspelt column": (_misspelt, ["01_tracks.csv", "'xVelocity'", "xVelocty"]),
     "missing column": (_dropped_column, ["02_tracks.csv", "'laneId'"]),
-    "wrong dtype": (lambda d: edit_line(d / "01_tracks.csv", 5, "x", "abc"),
-                    ["01_tracks.csv", "column 'x', line 5", "'abc'"]),
-    "wrong int": (lambda d: edit_line(d / "01_tracks.csv", 7, "precedingId", "1.5"),
-                  ["column 'precedingId', line 7"]),
-    "nan": (lambda d: edit_line(d / "01_tracks.csv", 9, "y", "NaN"),
-            ["01_tracks.csv", "column 'y', line 9", "nan"]),
-    "inf": (lambda d: edit_line(d / "02_tracks.csv", 12, "xVelocity", "inf"),
-            ["02_tracks.csv", "column 'xVelocity', line 12", "inf"]),
-    "empty value": (lambda d: edit_line(d / "01_tracks.csv", 4, "width", ""),
-                    ["column 'width', line 4", "empty"]),
+    "wrong dtype": (
+        lambda d: edit_line(d / "01_tracks.csv", 5, "x", "abc"),
+        ["01_tracks.csv", "column 'x', line 5", "'abc'"],
+    ),
+    "wrong int": (
+        lambda d: edit_line(d / "01_tracks.csv", 7, "precedingId", "1.5"),
+        ["column 'precedingId', line 7"],
+    ),
+    "nan": (
+        lambda d: edit_line(d / "01_tracks.csv", 9, "y", "NaN"),
+        ["01_tracks.csv", "column 'y', line 9", "nan"],
+    ),
+    "inf": (
+        lambda d: edit_line(d / "02_tracks.csv", 12, "xVelocity", "inf"),
+        ["02_tracks.csv", "column 'xVelocity', line 12", "inf"],
+    ),
+    "empty value": (
+        lambda d: edit_line(d / "01_tracks.csv", 4, "width", ""),
+        ["column 'width', line 4", "empty"],
+    ),
     "time backwards": (_backwards, ["01_tracks.csv", "line 5", "backwards"]),
     "duplicate id frame": (_duplicate, ["01_tracks.csv", "line 6", "(id 1, frame 4)", "repeats"]),
-    "bad class meta": (lambda d: edit_line(d / "01_tracksMeta.csv", 2, "drivingDirection", "3"),
-                       ["01_tracksMeta.csv", "'drivingDirection', line 2"]),
+    "bad class meta": (
+        lambda d: edit_line(d / "01_tracksMeta.csv", 2, "drivingDirection", "3"),
+        ["01_tracksMeta.csv", "'drivingDirection', line 2"],
+    ),
 }
 
 
@@ -177,7 +191,11 @@ def test_sample_is_cut_into_20_s_windows_unless_the_option_says_otherwise(tmp_pa
     assert step["config"]["following"]["max_duration_s"] == 40.0
     assert longer["step"].max() == 499
     whole, step = run("whole", "--max-duration-s", "inf")
-    assert whole["trace_id"].n_unique() < longer["trace_id"].n_unique() < windows["trace_id"].n_unique()
+    assert (
+        whole["trace_id"].n_unique()
+        < longer["trace_id"].n_unique()
+        < windows["trace_id"].n_unique()
+    )
     assert windows.height <= longer.height <= whole.height  # only the short tails are dropped
 
 
@@ -189,7 +207,7 @@ def test_highd_keeps_whole_traces_by_default(data, tmp_path):
 
 def test_window_default_per_source_and_explicit_values_win():
     from aa_viz.config import FollowingConfig
-    from aa_viz.ingest import source_following
+    from aa_viz.data.ingest import source_following
 
     unset = FollowingConfig()
     assert source_following("openacc", unset).max_duration_s == 20.0

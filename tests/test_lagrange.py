@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from aa_viz.agents.lagrange import LagrangeMultiplier
+from aa_viz.control.lagrange import LagrangeMultiplier
 
 
 def test_rises_under_violation_and_falls_without():

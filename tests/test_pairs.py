@@ -33,8 +33,12 @@ N = 40
 
 def pair_table(n: int = N, step: float = 0.1, **columns) -> pl.DataFrame:
     """A pair at constant speeds: follower 10, leader 12 (file units), gap 20, plus `columns`."""
-    base = {"time": np.arange(n) * step, "ego_v": np.full(n, 10.0), "lead_v": np.full(n, 12.0),
-            "gap": np.full(n, 20.0)}
+    base = {
+        "time": np.arange(n) * step,
+        "ego_v": np.full(n, 10.0),
+        "lead_v": np.full(n, 12.0),
+        "gap": np.full(n, 20.0),
+    }
     return pl.DataFrame({**base, **columns})
 
 
@@ -50,9 +54,15 @@ def read_one(tmp_path: Path, frame: pl.DataFrame, **spec) -> pl.DataFrame:
     return pairs.read(write(frame, tmp_path / "p.csv"), PairsSpec(**spec)).pairs.collect()
 
 
-@pytest.mark.parametrize(("unit", "metres_per_second"), [
-    ("m/s", 10.0), ("km/h", 10 / 3.6), ("ft/s", 3.048), ("mph", 4.4704),
-])
+@pytest.mark.parametrize(
+    ("unit", "metres_per_second"),
+    [
+        ("m/s", 10.0),
+        ("km/h", 10 / 3.6),
+        ("ft/s", 3.048),
+        ("mph", 4.4704),
+    ],
+)
 def test_speed_units(tmp_path, unit, metres_per_second):
     out = read_one(tmp_path, pair_table(), speed_unit=unit)
     np.testing.assert_allclose(out["ego_v"], metres_per_second)
@@ -66,8 +76,10 @@ def test_sixty_mph_is_26_8224_m_per_s(tmp_path):
 
 def test_feet_and_milliseconds(tmp_path):
     frame = pair_table(step=100.0, ego_a=np.full(N, 1.0), lead_a=np.full(N, -2.0))
-    data = pairs.read(write(frame, tmp_path / "p.csv"),
-                      PairsSpec(length_unit="ft", time_unit="ms", speed_unit="ft/s"))
+    data = pairs.read(
+        write(frame, tmp_path / "p.csv"),
+        PairsSpec(length_unit="ft", time_unit="ms", speed_unit="ft/s"),
+    )
     out = data.pairs.collect()
     assert data.hz == 10.0
     np.testing.assert_allclose(out["gap"], 6.096)  # 20 ft
@@ -78,8 +90,12 @@ def test_feet_and_milliseconds(tmp_path):
 
 def test_column_map_and_schema(tmp_path):
     frame = pair_table().rename({"time": "Time", "ego_v": "v_f", "lead_v": "v_l", "gap": "s"})
-    out = read_one(tmp_path, frame, columns=("time=Time", "ego_v=v_f", "lead_v=v_l", "gap=s"),
-                   speed_unit="km/h")
+    out = read_one(
+        tmp_path,
+        frame,
+        columns=("time=Time", "ego_v=v_f", "lead_v=v_l", "gap=s"),
+        speed_unit="km/h",
+    )
     require_columns(out.schema, PAIRS, "pairs")
     np.testing.assert_allclose(out["ego_v"], 10 / 3.6)
     assert out["vehicle_class"].unique().to_list() == ["car"]
@@ -96,8 +112,9 @@ def test_derived_acceleration_and_positions(tmp_path):
 
 
 def test_given_positions_and_lengths_kept(tmp_path):
-    frame = pair_table(lead_x=np.arange(N) + 100.0, ego_length=np.full(N, 5.0),
-                       lead_length=np.full(N, 3.0))
+    frame = pair_table(
+        lead_x=np.arange(N) + 100.0, ego_length=np.full(N, 5.0), lead_length=np.full(N, 3.0)
+    )
     out = read_one(tmp_path, frame)
     np.testing.assert_allclose(out["lead_x"], np.arange(N) + 100.0)
     np.testing.assert_allclose(out["ego_x"], np.arange(N) + 100.0 - 20.0 - 4.0)
@@ -115,8 +132,12 @@ def test_folder_of_one_file_per_pair(tmp_path):
 
 
 def test_long_table_with_pair_id(tmp_path):
-    long = pl.concat([pair_table().with_columns(run=pl.lit("b")),
-                      pair_table(gap=np.full(N, 9.0)).with_columns(run=pl.lit("a"))])
+    long = pl.concat(
+        [
+            pair_table().with_columns(run=pl.lit("b")),
+            pair_table(gap=np.full(N, 9.0)).with_columns(run=pl.lit("a")),
+        ]
+    )
     out = read_one(tmp_path, long, columns=("pair_id=run",))
     assert out.height == 2 * N
     by_pair = out.group_by("pair_id").agg(pl.col("follower_id").first(), pl.col("gap").first())
@@ -138,8 +159,9 @@ def test_missing_rows_split_or_bridge(tmp_path):
 def test_cli_options_build_the_spec():
     parser = argparse.ArgumentParser()
     add_config_options(parser, PairsSpec, prefix="pairs")
-    args = parser.parse_args(["--pairs-columns", "time=Time,ego_v=v_f,lead_v=v_l,gap=s",
-                              "--pairs-speed-unit", "km/h"])
+    args = parser.parse_args(
+        ["--pairs-columns", "time=Time,ego_v=v_f,lead_v=v_l,gap=s", "--pairs-speed-unit", "km/h"]
+    )
     spec = config_from_args(PairsSpec, args, prefix="pairs")
     assert spec.columns == ("time=Time", "ego_v=v_f", "lead_v=v_l", "gap=s")
     assert pairs.column_map(spec) == {"time": "Time", "ego_v": "v_f", "lead_v": "v_l", "gap": "s"}
@@ -170,16 +192,19 @@ def _csv(tmp_path: Path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize(("text", "error", "where"), [
-    ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,fast,1,5\n", DtypeError, "line 3"),
-    ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,1,inf,5\n", InvalidValueError, "'lead_v'"),
-    ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,1,1,NaN\n", InvalidValueError, "line 3"),
-    ("time,ego_v,lead_v,gap\n0.1,1,1,5\n0.0,1,1,5\n", TimeOrderError, "line 3"),
-    ("time,ego_v,lead_v,gap\n0.1,1,1,5\n0.1,1,1,5\n", DuplicateKeyError, "line 3"),
-    ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,1,1,5,7\n", DtypeError, "line 3"),
-    ("time,ego_v,lead_v,gap\n", EmptySelectionError, "bad.csv"),
-    ("time,ego_v,lead_v,gap\n0,1,1,5\n", EmptySelectionError, "bad.csv"),
-])
+@pytest.mark.parametrize(
+    ("text", "error", "where"),
+    [
+        ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,fast,1,5\n", DtypeError, "line 3"),
+        ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,1,inf,5\n", InvalidValueError, "'lead_v'"),
+        ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,1,1,NaN\n", InvalidValueError, "line 3"),
+        ("time,ego_v,lead_v,gap\n0.1,1,1,5\n0.0,1,1,5\n", TimeOrderError, "line 3"),
+        ("time,ego_v,lead_v,gap\n0.1,1,1,5\n0.1,1,1,5\n", DuplicateKeyError, "line 3"),
+        ("time,ego_v,lead_v,gap\n0,1,1,5\n0.1,1,1,5,7\n", DtypeError, "line 3"),
+        ("time,ego_v,lead_v,gap\n", EmptySelectionError, "bad.csv"),
+        ("time,ego_v,lead_v,gap\n0,1,1,5\n", EmptySelectionError, "bad.csv"),
+    ],
+)
 def test_bad_input_raises_typed_errors(tmp_path, text, error, where):
     with pytest.raises(error) as info:
         pairs.read(_csv(tmp_path, text)).pairs.collect()
@@ -193,14 +218,16 @@ def test_missing_paths(tmp_path):
         pairs.read(tmp_path)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(data=st.data())
 def test_mangled_pairs_csv_raises_only_input_errors(tmp_path, data):
     text = write(pair_table(n=20), tmp_path / "good.csv").read_text()
     for _ in range(data.draw(st.integers(1, 4))):
         i = data.draw(st.integers(0, len(text)))
         j = data.draw(st.integers(i, min(len(text), i + 30)))
-        junk = data.draw(st.text(alphabet=",.-e\n0123456789naifx \"", max_size=6))
+        junk = data.draw(st.text(alphabet=',.-e\n0123456789naifx "', max_size=6))
         text = text[:i] + junk + text[j:]
     bad = tmp_path / "mangled.csv"
     bad.write_text(text)

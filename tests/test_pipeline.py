@@ -14,22 +14,48 @@ from rerun.chunk import RrdReader
 
 from aa_viz.cli import main
 from aa_viz.config import STYLES
-from aa_viz.env import OBS_NAMES
+from aa_viz.control.agent_evaluation import load_agent
+from aa_viz.control.env import OBS_NAMES
 from aa_viz.errors import OptionError
-from aa_viz.evaluate_agents import load_agent
-from aa_viz.models.calibrate import load_calibration
-from aa_viz.models.regressor import FEATURES, Regressor
 from aa_viz.pipeline import STEPS, PipelineConfig, agent_configs, prepare, run_pipeline
-from aa_viz.rerun_io import APPLICATION_ID
+from aa_viz.predictors.calibrate import load_calibration
+from aa_viz.predictors.regressor import FEATURES, Regressor
 from aa_viz.runs import Run
+from aa_viz.sinks.rerun_streams import APPLICATION_ID
 
-TINY = ["--max-traces", "7", "--regressor-epochs", "2", "--agent-episodes", "16",
-        "--calibration-generations", "2", "--record-traces", "2"]
-TABLES = ("following", "tags", "trace_styles", "style_summary", "splits", "eval_open_loop", "eval_closed_loop",
-          "eval_closed_loop_summary", "eval_cross_style", "rollouts", "eval_agents", "training_metrics",
-          *(f"regressor_history_{s}" for s in STYLES))
-TRAINING_RECORDINGS = ("training_aggressive", "training_normal", "training_conservative",
-                       "training_aggressive_ego_drl")
+TINY = [
+    "--max-traces",
+    "7",
+    "--regressor-epochs",
+    "2",
+    "--agent-episodes",
+    "16",
+    "--calibration-generations",
+    "2",
+    "--record-traces",
+    "2",
+]
+TABLES = (
+    "following",
+    "tags",
+    "trace_styles",
+    "style_summary",
+    "splits",
+    "eval_open_loop",
+    "eval_closed_loop",
+    "eval_closed_loop_summary",
+    "eval_cross_style",
+    "rollouts",
+    "eval_agents",
+    "training_metrics",
+    *(f"regressor_history_{s}" for s in STYLES),
+)
+TRAINING_RECORDINGS = (
+    "training_aggressive",
+    "training_normal",
+    "training_conservative",
+    "training_aggressive_ego_drl",
+)
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +91,9 @@ def test_models_and_agents_load_and_predict(demo):
         assert 0.0 < lam < 1.0
         assert agent.act(obs, deterministic=True).abs().max() <= agent.env_cfg.a_max
     assert load_agent(run, "aggressive", "ego_drl")[1] == 0.0
-    assert load_agent(run, "normal", "ego_drl") is None  # the quick profile trains Ego_DRL for aggressive only
+    assert (
+        load_agent(run, "normal", "ego_drl") is None
+    )  # the quick profile trains Ego_DRL for aggressive only
 
 
 @pytest.mark.slow
@@ -82,12 +110,23 @@ def test_recordings_read_back(demo):
 
 @pytest.mark.slow
 def test_manifest_lists_every_step_and_the_report_every_section(demo):
-    from gallery.report import SECTIONS
+    from gallery.build_report import SECTIONS
 
     run, _ = demo
     commands = [step["command"] for step in run.manifest()["steps"]]
-    assert commands == ["demo", "ingest", "subset", "classify", "fit", "train-regressors", "train-agents",
-                        "evaluate", "record", "report", "demo"]
+    assert commands == [
+        "demo",
+        "ingest",
+        "subset",
+        "classify",
+        "fit",
+        "train-regressors",
+        "train-agents",
+        "evaluate",
+        "record",
+        "report",
+        "demo",
+    ]
     finished = run.manifest()["steps"][-1]
     assert finished["status"] == "finished"
     assert list(finished["steps"]) == [*(name for name, _ in STEPS), "report"]
@@ -115,8 +154,12 @@ def test_resume_keeps_finished_steps(demo, tmp_path):
     copy = tmp_path / "run"
     shutil.copytree(run.path, copy)
     before = pl.read_parquet(Run(copy).table_path("rollouts"))
-    result = run_pipeline(copy, PipelineConfig(max_traces=7), report=None, resume=True, progress=False)
-    assert [s.status for s in result.steps] == ["kept"] * len(STEPS) + ["skipped: no report builder"]
+    result = run_pipeline(
+        copy, PipelineConfig(max_traces=7), report=None, resume=True, progress=False
+    )
+    assert [s.status for s in result.steps] == ["kept"] * len(STEPS) + [
+        "skipped: no report builder"
+    ]
     assert pl.read_parquet(result.run.table_path("rollouts")).equals(before)
 
 
@@ -146,6 +189,17 @@ def test_bad_options_exit_2_with_one_line(tmp_path, capsys):
 def test_agent_episode_cap_scales_the_quick_profile():
     sac, env, train = agent_configs(PipelineConfig(agent_episodes=16, seed=3))
     assert (sac.random_episodes, env.limit_start_episode, env.limit_ramp_episodes) == (8, 8, 4)
-    assert (train.episodes, train.n_envs, train.eval_every, train.checkpoint_every, train.seed) == (16, 4, 8, 16, 3)
+    assert (train.episodes, train.n_envs, train.eval_every, train.checkpoint_every, train.seed) == (
+        16,
+        4,
+        8,
+        16,
+        3,
+    )
     sac, env, train = agent_configs(PipelineConfig())
-    assert (sac.random_episodes, train.episodes, train.n_envs, train.eval_every) == (40, 600, 16, 100)
+    assert (sac.random_episodes, train.episodes, train.n_envs, train.eval_every) == (
+        40,
+        600,
+        16,
+        100,
+    )

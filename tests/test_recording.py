@@ -16,12 +16,13 @@ from rerun.chunk import RrdReader
 
 from aa_viz.commands import record
 from aa_viz.errors import OptionError, RunError
-from aa_viz.recording import SERIES, TrainingRecorder, choose_traces, record_rollouts, trace_events
-from aa_viz.rerun_io import APPLICATION_ID, recording_id
 from aa_viz.runs import Run
-from apps.browser import free_port
+from aa_viz.sinks.rerun_streams import APPLICATION_ID, recording_id
+from aa_viz.sinks.rollout_recording import SERIES, choose_traces, record_rollouts, trace_events
+from aa_viz.sinks.training_recording import TrainingRecorder
 from data_adapters.errors import EmptySelectionError, MissingColumnError
 from data_adapters.schema import FOLLOWING
+from tests.browser import free_port
 
 ROOT_A = r"/highd\:01\:0001\:0"
 
@@ -29,8 +30,15 @@ ROOT_A = r"/highd\:01\:0001\:0"
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("rec") / "rollouts.rrd"
-    record_rollouts(tables.rollouts(), tables.lengths(), [tables.TRACE_A, tables.TRACE_B], path, key="runs/demo",
-                    trace_styles=tables.trace_styles(), attribution="highD dataset, cite the paper.")
+    record_rollouts(
+        tables.rollouts(),
+        tables.lengths(),
+        [tables.TRACE_A, tables.TRACE_B],
+        path,
+        key="runs/demo",
+        trace_styles=tables.trace_styles(),
+        attribution="highD dataset, cite the paper.",
+    )
     return path
 
 
@@ -38,7 +46,9 @@ def test_ids_and_blueprint(recorded):
     reader = RrdReader(recorded)
     (store,) = reader.recordings()
     assert store.application_id == APPLICATION_ID == "aa-viz"
-    assert store.recording_id == recording_id("runs/demo", "rollouts", tables.TRACE_A, tables.TRACE_B)
+    assert store.recording_id == recording_id(
+        "runs/demo", "rollouts", tables.TRACE_A, tables.TRACE_B
+    )
     (blueprint,) = reader.blueprints()
     origins = set()
     for chunk in reader.stream(store=blueprint).to_chunks():
@@ -54,7 +64,9 @@ def test_ids_and_blueprint(recorded):
 def test_rerecording_keeps_the_id_and_other_content_changes_it(tmp_path):
     ids = []
     for name, traces in (("a", [tables.TRACE_A]), ("b", [tables.TRACE_A]), ("c", [tables.TRACE_B])):
-        record_rollouts(tables.rollouts(), tables.lengths(), traces, tmp_path / f"{name}.rrd", key="runs/demo")
+        record_rollouts(
+            tables.rollouts(), tables.lengths(), traces, tmp_path / f"{name}.rrd", key="runs/demo"
+        )
         ids.append(RrdReader(tmp_path / f"{name}.rrd").recordings()[0].recording_id)
     assert ids[0] == ids[1] != ids[2]
 
@@ -67,19 +79,35 @@ def test_road_boxes_follow_the_rollouts_in_the_leader_frame(recorded):
         ego = data[f"{ROOT_A}/road/{controller}/ego"]
         assert ego["step"] == part["step"].to_list()
         centers = np.array([c[0] for c in ego["Boxes2D:centers"]])
-        np.testing.assert_allclose(centers[:, 0], (part["ego_x"] - part["lead_x"]).to_numpy(), rtol=1e-6)
+        np.testing.assert_allclose(
+            centers[:, 0], (part["ego_x"] - part["lead_x"]).to_numpy(), rtol=1e-6
+        )
         np.testing.assert_allclose(centers[:, 1], row_index * 3.5)
-        np.testing.assert_allclose(np.array([h[0] for h in ego["Boxes2D:half_sizes"]]), [[2.0, 0.9]] * part.height)
+        np.testing.assert_allclose(
+            np.array([h[0] for h in ego["Boxes2D:half_sizes"]]), [[2.0, 0.9]] * part.height
+        )
         lead = data[f"{ROOT_A}/road/{controller}/lead"]
         np.testing.assert_allclose(np.array([c[0] for c in lead["Boxes2D:centers"]])[:, 0], 0.0)
         gap = data[f"{ROOT_A}/road/{controller}/gap"]
-        np.testing.assert_allclose([v[0][0] for v in gap["Arrows2D:vectors"]], part["gap"].to_numpy(), rtol=1e-6)
+        np.testing.assert_allclose(
+            [v[0][0] for v in gap["Arrows2D:vectors"]], part["gap"].to_numpy(), rtol=1e-6
+        )
         # the arrow starts at the ego's front bumper: centre + 2 m
-        np.testing.assert_allclose([o[0][0] for o in gap["Arrows2D:origins"]], centers[:, 0] + 2.0, rtol=1e-6)
+        np.testing.assert_allclose(
+            [o[0][0] for o in gap["Arrows2D:origins"]], centers[:, 0] + 2.0, rtol=1e-6
+        )
 
 
-@pytest.mark.parametrize(("series", "column"), [("headway", "headway"), ("gap", "gap"), ("speed", "ego_v"),
-                                               ("accel", "ego_a"), ("cost", "cost")])
+@pytest.mark.parametrize(
+    ("series", "column"),
+    [
+        ("headway", "headway"),
+        ("gap", "gap"),
+        ("speed", "ego_v"),
+        ("accel", "ego_a"),
+        ("cost", "cost"),
+    ],
+)
 def test_series_equal_the_rollout_columns(recorded, series, column):
     data = tables.read_rrd(recorded)
     rows = tables.rollouts().filter(pl.col("trace_id") == tables.TRACE_A)
@@ -87,20 +115,30 @@ def test_series_equal_the_rollout_columns(recorded, series, column):
         part = rows.filter(pl.col("controller") == controller).sort("step")
         logged = data[f"{ROOT_A}/series/{series}/{controller}"]
         assert logged["step"] == part["step"].to_list()
-        np.testing.assert_allclose([x.total_seconds() for x in logged["time"]], part["t"].to_numpy())
-        np.testing.assert_allclose([v[0] for v in logged["Scalars:scalars"]], part[column].to_numpy())
+        np.testing.assert_allclose(
+            [x.total_seconds() for x in logged["time"]], part["t"].to_numpy()
+        )
+        np.testing.assert_allclose(
+            [v[0] for v in logged["Scalars:scalars"]], part[column].to_numpy()
+        )
 
 
 def test_null_series_are_left_out_and_the_constraint_line_spans_the_trace(recorded):
     data = tables.read_rrd(recorded)
-    assert f"{ROOT_A}/series/reward_human/human" not in data  # no regressor reward for the human data
+    assert (
+        f"{ROOT_A}/series/reward_human/human" not in data
+    )  # no regressor reward for the human data
     assert f"{ROOT_A}/series/reward_human/dnn" in data
-    assert [k for k in data if k.startswith(f"{ROOT_A}/series/lagrange/")] == [f"{ROOT_A}/series/lagrange/cdrl"]
+    assert [k for k in data if k.startswith(f"{ROOT_A}/series/lagrange/")] == [
+        f"{ROOT_A}/series/lagrange/cdrl"
+    ]
     omega = data[f"{ROOT_A}/series/headway/omega"]
     assert omega["step"] == list(range(6))
     assert {v[0] for v in omega["Scalars:scalars"]} == {1.0}
-    np.testing.assert_allclose([v[0] for v in data[f"{ROOT_A}/series/speed/lead"]["Scalars:scalars"]],
-                               20.0 + 0.5 * np.arange(6))
+    np.testing.assert_allclose(
+        [v[0] for v in data[f"{ROOT_A}/series/speed/lead"]["Scalars:scalars"]],
+        20.0 + 0.5 * np.arange(6),
+    )
 
 
 def test_events_hand_computed():
@@ -123,8 +161,15 @@ def test_events_and_metadata_are_in_the_recording(recorded):
     assert logged["step"] == [0, 1, 1, 2, 4, 4, 5, 5]
     assert [t[0] for t in logged["TextLog:level"]].count("ERROR") == 1
     info = tables.read_static(recorded)[f"{ROOT_A}/info"]["TextDocument:text"][0][0]
-    for expected in ("highd:01:0001:0", "**source**: highd", "**style**: normal", "aggressive 10%", "normal 60%",
-                     "**controllers**: human, dnn, cdrl", "highD dataset, cite the paper."):
+    for expected in (
+        "highd:01:0001:0",
+        "**source**: highd",
+        "**style**: normal",
+        "aggressive 10%",
+        "normal 60%",
+        "**controllers**: human, dnn, cdrl",
+        "highD dataset, cite the paper.",
+    ):
         assert expected in info
 
 
@@ -139,8 +184,13 @@ def test_choose_traces_round_robin_by_style_and_named_errors():
 
 def test_bad_rollouts_raise_a_named_error_and_write_nothing(tmp_path):
     with pytest.raises(MissingColumnError, match="headway"):
-        record_rollouts(tables.rollouts().drop("headway"), tables.lengths(), [tables.TRACE_A],
-                        tmp_path / "x.rrd", key="k")
+        record_rollouts(
+            tables.rollouts().drop("headway"),
+            tables.lengths(),
+            [tables.TRACE_A],
+            tmp_path / "x.rrd",
+            key="k",
+        )
     assert list(tmp_path.iterdir()) == []
 
 
@@ -148,7 +198,11 @@ def _run_folder(path: Path) -> Run:
     run = Run.create(path)
     run.write_table("rollouts", tables.rollouts())
     following = tables.lengths().with_columns(
-        [pl.lit(None, d).alias(c) for c, d in FOLLOWING.items() if c not in ("trace_id", "ego_length", "lead_length")]
+        [
+            pl.lit(None, d).alias(c)
+            for c, d in FOLLOWING.items()
+            if c not in ("trace_id", "ego_length", "lead_length")
+        ]
     )
     run.write_table("following", following)
     run.write_table("trace_styles", tables.trace_styles())
@@ -181,15 +235,25 @@ def test_training_recorder_writes_curves_on_the_episode_timeline(tmp_path):
     path = tmp_path / "training.rrd"
     with TrainingRecorder(path, None) as recorder:
         for episode in range(5):
-            recorder.log_episode(episode, {"return": -10.0 + episode, "violation_rate": 0.5 / (1 + episode),
-                                           "lambda": 0.1 * episode})
+            recorder.log_episode(
+                episode,
+                {
+                    "return": -10.0 + episode,
+                    "violation_rate": 0.5 / (1 + episode),
+                    "lambda": 0.1 * episode,
+                },
+            )
             if episode % 2 == 0:
                 recorder.log_eval(episode, {"return": float(episode)})
         assert not path.exists()  # only moved into place when complete
     data = tables.read_rrd(path)
     assert data["/training/return"]["episode"] == [0, 1, 2, 3, 4]
-    np.testing.assert_allclose([v[0] for v in data["/training/return"]["Scalars:scalars"]], [-10, -9, -8, -7, -6])
-    np.testing.assert_allclose([v[0] for v in data["/training/lambda"]["Scalars:scalars"]], [0, 0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_allclose(
+        [v[0] for v in data["/training/return"]["Scalars:scalars"]], [-10, -9, -8, -7, -6]
+    )
+    np.testing.assert_allclose(
+        [v[0] for v in data["/training/lambda"]["Scalars:scalars"]], [0, 0.1, 0.2, 0.3, 0.4]
+    )
     assert data["/eval/return"]["episode"] == [0, 2, 4]
     assert len(RrdReader(path).blueprints()) == 1
     verify(path)

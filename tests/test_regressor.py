@@ -11,20 +11,32 @@ import pytest
 import torch
 
 from aa_viz.config import REGRESSOR_PRESETS, RegressorConfig, regressor_preset
+from aa_viz.data.splits import split_rows, split_traces, with_split
 from aa_viz.errors import ModelFileError, OptionError
-from aa_viz.models.regressor import FEATURES, Regressor, train_regressor
-from aa_viz.splits import split_rows, split_traces, with_split
+from aa_viz.predictors.regressor import FEATURES, Regressor, train_regressor
 
-TINY = RegressorConfig(hidden=(32, 32, 16), dropout=(0.0, 0.0, 0.0), lr=5e-3, batch_size=32, max_epochs=20, patience=5)
+TINY = RegressorConfig(
+    hidden=(32, 32, 16), dropout=(0.0, 0.0, 0.0), lr=5e-3, batch_size=32, max_epochs=20, patience=5
+)
 
 
 def known_rows(n: int = 1600, seed: int = 0, noise: float = 0.05) -> pl.DataFrame:
     """a = 0.5 (lead_v - ego_v) - 0.1 (headway - 1.5) + N(0, noise^2); the other inputs are distractors."""
     rng = np.random.default_rng(seed)
     cols = {f: rng.uniform(-1.0, 1.0, n) for f in FEATURES}
-    cols |= {"lead_v": rng.uniform(15, 30, n), "ego_v": rng.uniform(15, 30, n), "headway": rng.uniform(0.5, 3.0, n)}
-    ego_a = 0.5 * (cols["lead_v"] - cols["ego_v"]) - 0.1 * (cols["headway"] - 1.5) + noise * rng.standard_normal(n)
-    split = np.where(np.arange(n) % 20 < 13, "train", np.where(np.arange(n) % 20 < 16, "val", "test"))
+    cols |= {
+        "lead_v": rng.uniform(15, 30, n),
+        "ego_v": rng.uniform(15, 30, n),
+        "headway": rng.uniform(0.5, 3.0, n),
+    }
+    ego_a = (
+        0.5 * (cols["lead_v"] - cols["ego_v"])
+        - 0.1 * (cols["headway"] - 1.5)
+        + noise * rng.standard_normal(n)
+    )
+    split = np.where(
+        np.arange(n) % 20 < 13, "train", np.where(np.arange(n) % 20 < 16, "val", "test")
+    )
     return pl.DataFrame({**cols, "ego_a": ego_a, "split": split})
 
 
@@ -52,7 +64,9 @@ def test_learns_a_known_function(trained):
 def test_early_stopping_stops_after_patience_epochs_without_improvement():
     frozen = RegressorConfig(hidden=(8, 8, 8), lr=0.0, max_epochs=50, patience=3)
     _, history = train_regressor(known_rows(300), frozen, progress=False)
-    assert history.height == 1 + frozen.patience  # epoch 1 sets the best; no later one improves by 0.001
+    assert (
+        history.height == 1 + frozen.patience
+    )  # epoch 1 sets the best; no later one improves by 0.001
 
 
 def test_forward_applies_the_stored_scaler(trained):
@@ -106,7 +120,10 @@ def test_too_few_rows_is_an_option_error():
 
 def test_presets_follow_table_one():
     assert [REGRESSOR_PRESETS[s].hidden for s in ("aggressive", "normal", "conservative")] == [
-        (256, 128, 64), (256, 256, 128), (256, 128, 64)]
+        (256, 128, 64),
+        (256, 256, 128),
+        (256, 128, 64),
+    ]
     assert {REGRESSOR_PRESETS[s].batch_size for s in ("normal", "conservative")} == {64}
     assert REGRESSOR_PRESETS["aggressive"].batch_size == 32
     assert regressor_preset("normal", "quick").max_epochs < regressor_preset("normal").max_epochs
@@ -116,7 +133,11 @@ def test_trace_split_is_deterministic_and_keeps_traces_whole():
     ids = [f"t{i:03d}" for i in range(100)]
     a, b = split_traces(ids, seed=7), split_traces(list(reversed(ids)), seed=7)
     assert a.equals(b)
-    assert a["split"].value_counts().sort("split").rows() == [("test", 20), ("train", 65), ("val", 15)]
+    assert a["split"].value_counts().sort("split").rows() == [
+        ("test", 20),
+        ("train", 65),
+        ("val", 15),
+    ]
     assert not a.equals(split_traces(ids, seed=8))
     rows = pl.DataFrame({"trace_id": np.repeat(ids, 5), "step": np.tile(np.arange(5), 100)})
     joined = with_split(rows, a)
@@ -124,9 +145,18 @@ def test_trace_split_is_deterministic_and_keeps_traces_whole():
 
 
 def test_row_split_shares_and_determinism():
-    rows = pl.DataFrame({"trace_id": np.repeat([f"t{i}" for i in range(10)], 20), "step": np.tile(np.arange(20), 10)})
+    rows = pl.DataFrame(
+        {
+            "trace_id": np.repeat([f"t{i}" for i in range(10)], 20),
+            "step": np.tile(np.arange(20), 10),
+        }
+    )
     out = split_rows(rows, seed=1)
-    assert out["split"].value_counts().sort("split").rows() == [("test", 40), ("train", 130), ("val", 30)]
+    assert out["split"].value_counts().sort("split").rows() == [
+        ("test", 40),
+        ("train", 130),
+        ("val", 30),
+    ]
     assert out.equals(split_rows(rows.reverse(), seed=1))
     assert out.group_by("trace_id").agg(pl.col("split").n_unique())["split"].max() > 1
 

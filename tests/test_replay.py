@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import recording_tables as tables
 
-from aa_viz.scene import scene_from_rollouts, scene_from_tracks
-from apps.browser import CHROMIUM_ARGS
+from aa_viz.sinks.scene import scene_from_rollouts, scene_from_tracks
 from apps.replay import HOST, Replay
+from tests.browser import CHROMIUM_ARGS
 
 CHROMIUM_FLAGS = [*CHROMIUM_ARGS, "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 
@@ -32,7 +32,13 @@ def replay():
 
 def test_scene_nodes_and_frame_placement(replay):
     scene = replay.server.scene
-    for name in ("/road/surface", "/road/lanes", "/vehicles/human/ego", "/vehicles/dnn/lead", "/vehicles/cdrl/ego"):
+    for name in (
+        "/road/surface",
+        "/road/lanes",
+        "/vehicles/human/ego",
+        "/vehicles/dnn/lead",
+        "/vehicles/cdrl/ego",
+    ):
         assert scene.get_handle_by_name(name) is not None, name
     replay.show(2)
     dnn = scene.get_handle_by_name("/vehicles/dnn/ego")
@@ -63,10 +69,14 @@ def test_play_advances_and_pause_holds(replay):
 
 
 def test_dataset_scene_camera_starts_on_the_vehicles():
-    app = Replay(scene_from_tracks(tables.tracks().lazy(), tables.tags().lazy(), "01", 0, 1), port=0)
+    app = Replay(
+        scene_from_tracks(tables.tracks().lazy(), tables.tags().lazy(), "01", 0, 1), port=0
+    )
     try:
         look = app.server.initial_camera.look_at
-        np.testing.assert_allclose(look, [20.0, -1.75, 0.0])  # vehicles 1 and 2 at x 0 and 40, y 1.75
+        np.testing.assert_allclose(
+            look, [20.0, -1.75, 0.0]
+        )  # vehicles 1 and 2 at x 0 and 40, y 1.75
         assert not app.server.scene.get_handle_by_name("/vehicles/3").visible  # not yet in frame 0
     finally:
         app.stop()

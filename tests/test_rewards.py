@@ -10,7 +10,7 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from aa_viz.rewards import RewardConfig, comfort, cost, human_similarity
+from aa_viz.driving.rewards import RewardConfig, comfort, cost, human_similarity
 
 
 def test_human_similarity_hand_values():

@@ -8,14 +8,15 @@ import polars as pl
 import pytest
 import torch
 
-from aa_viz.closed_loop import STATE_KEYS, drive
 from aa_viz.config import RegressorConfig
-from aa_viz.models.gipps import GippsParams
-from aa_viz.models.idm import IDM_PRESETS
-from aa_viz.models.regressor import Regressor
-from aa_viz.rollout import dnn_controller, gipps_controller, human_rollout, idm_controller, simulate
-from aa_viz.synthetic_traces import idm_tags
-from aa_viz.traces import batch_traces
+from aa_viz.data.batches import batch_traces
+from aa_viz.driving.drive import STATE_KEYS, drive
+from aa_viz.driving.rollout import human_rollout, simulate
+from aa_viz.predictors.controllers import dnn_controller, gipps_controller, idm_controller
+from aa_viz.predictors.gipps import GippsParams
+from aa_viz.predictors.idm import IDM_PRESETS
+from aa_viz.predictors.regressor import Regressor
+from aa_viz.predictors.synthetic_traces import idm_tags
 from data_adapters.schema import ROLLOUT
 
 DT = 0.08
@@ -38,7 +39,9 @@ def test_batched_equals_per_trace_loop(data):
     batch = batch_traces(data[0])
     controller = gipps_controller(GippsParams())
     batched = simulate(batch, controller, name="gipps")
-    single = pl.concat([simulate(batch.select([i]), controller, name="gipps") for i in range(batch.n)])
+    single = pl.concat(
+        [simulate(batch.select([i]), controller, name="gipps") for i in range(batch.n)]
+    )
     assert batched.height == data[0].height
     assert batched.sort("trace_id", "step").equals(single.sort("trace_id", "step"))
 
@@ -53,16 +56,23 @@ def test_idm_reproduces_data_driven_by_the_same_idm(data):
 
 
 def test_rollout_obeys_the_motion_model_and_schema(data):
-    out = simulate(batch_traces(data[0]), idm_controller(IDM_PRESETS["normal"]), style="normal", name="idm")
+    out = simulate(
+        batch_traces(data[0]), idm_controller(IDM_PRESETS["normal"]), style="normal", name="idm"
+    )
     assert dict(out.schema) == ROLLOUT
     nxt = out.with_columns(
         pl.col(c).shift(-1).over("trace_id").alias(f"{c}_next") for c in ("ego_x", "ego_v")
     ).drop_nulls("ego_x_next")
     np.testing.assert_allclose(nxt["ego_v_next"], nxt["ego_v"] + nxt["ego_a"] * DT, atol=1e-9)
-    np.testing.assert_allclose(nxt["ego_x_next"], nxt["ego_x"] + nxt["ego_v"] * DT + 0.5 * nxt["ego_a"] * DT**2, atol=1e-9)
+    np.testing.assert_allclose(
+        nxt["ego_x_next"], nxt["ego_x"] + nxt["ego_v"] * DT + 0.5 * nxt["ego_a"] * DT**2, atol=1e-9
+    )
     jerk = out.with_columns(j=pl.col("ego_a").diff().over("trace_id") / DT).drop_nulls("j")
     np.testing.assert_allclose(jerk["jerk"], jerk["j"], atol=1e-9)
-    assert out["reward_human"].null_count() == out.height and out["lagrange"].null_count() == out.height
+    assert (
+        out["reward_human"].null_count() == out.height
+        and out["lagrange"].null_count() == out.height
+    )
     assert out["cost"].to_list() == (out["headway"] < 1.0).cast(pl.Float64).to_list()
 
 
@@ -73,8 +83,11 @@ def test_actions_are_clipped_and_speed_never_negative(data):
     brake = simulate(batch, lambda s: torch.full_like(s["ego_v"], -100.0), name="dnn")
     assert brake["ego_a"].min() >= -4.0 and brake["ego_v"].min() >= 0.0
     # braking at -4 m/s^2 for 9.6 s stops every full-length trace (start < 38 m/s), and it stays stopped
-    stopped = brake.filter(pl.col("trace_id") != "synthetic:0001").group_by("trace_id").agg(
-        pl.col("ego_v").last().alias("last"), pl.col("ego_v").diff().max().alias("rise"))
+    stopped = (
+        brake.filter(pl.col("trace_id") != "synthetic:0001")
+        .group_by("trace_id")
+        .agg(pl.col("ego_v").last().alias("last"), pl.col("ego_v").diff().max().alias("rise"))
+    )
     assert stopped["last"].max() == pytest.approx(0.0, abs=1e-12) and stopped["rise"].max() <= 0.0
 
 

@@ -8,11 +8,11 @@ import math
 import pytest
 import torch
 
-from aa_viz.agents.buffer import ReplayBuffer
-from aa_viz.agents.checkpoint import load_state, save_state
-from aa_viz.agents.networks import Actor, CriticEnsemble
-from aa_viz.agents.sac import SACLagrangian, cost_target
 from aa_viz.config import SACConfig
+from aa_viz.control.buffer import ReplayBuffer
+from aa_viz.control.checkpoint import load_state, save_state
+from aa_viz.control.networks import Actor, CriticEnsemble
+from aa_viz.control.sac import SACLagrangian, cost_target
 from aa_viz.errors import ModelFileError
 
 SMALL = SACConfig(actor_hidden=(16, 32, 16), critic_hidden=(16, 16), batch_size=32)
@@ -20,8 +20,14 @@ SMALL = SACConfig(actor_hidden=(16, 32, 16), critic_hidden=(16, 16), batch_size=
 
 def filled(n: int = 200) -> ReplayBuffer:
     buf = ReplayBuffer(n, 6)
-    buf.add(obs=torch.randn(n, 6), action=torch.rand(n) * 8 - 4, reward=torch.randn(n),
-            cost=(torch.rand(n) < 0.3).float(), next_obs=torch.randn(n, 6), terminated=torch.zeros(n))
+    buf.add(
+        obs=torch.randn(n, 6),
+        action=torch.rand(n) * 8 - 4,
+        reward=torch.randn(n),
+        cost=(torch.rand(n) < 0.3).float(),
+        next_obs=torch.randn(n, 6),
+        terminated=torch.zeros(n),
+    )
     return buf
 
 
@@ -59,8 +65,14 @@ def test_replay_buffer_wraps_and_keeps_reward_and_cost_apart():
     buf = ReplayBuffer(5, 6)
     for start in (0, 3, 6):
         idx = torch.arange(start, start + 3, dtype=torch.float32)
-        buf.add(obs=idx[:, None].expand(3, 6), action=idx, reward=idx, cost=-idx, next_obs=idx[:, None].expand(3, 6),
-                terminated=torch.zeros(3))
+        buf.add(
+            obs=idx[:, None].expand(3, 6),
+            action=idx,
+            reward=idx,
+            cost=-idx,
+            next_obs=idx[:, None].expand(3, 6),
+            terminated=torch.zeros(3),
+        )
     assert buf.size == 5 and buf.ptr == 4
     assert sorted(buf.data["reward"].tolist()) == [4.0, 5.0, 6.0, 7.0, 8.0]
     torch.testing.assert_close(buf.data["cost"], -buf.data["reward"])
@@ -72,7 +84,14 @@ def test_replay_buffer_wraps_and_keeps_reward_and_cost_apart():
 
 def test_update_moves_every_network_and_the_temperature():
     agent = SACLagrangian(SMALL)
-    before = [p.clone() for p in (*agent.actor.parameters(), *agent.critics.parameters(), *agent.targets.parameters())]
+    before = [
+        p.clone()
+        for p in (
+            *agent.actor.parameters(),
+            *agent.critics.parameters(),
+            *agent.targets.parameters(),
+        )
+    ]
     alpha = float(agent.log_alpha.detach())
     out = agent.update(filled().sample(32))
     after = [*agent.actor.parameters(), *agent.critics.parameters(), *agent.targets.parameters()]
@@ -95,7 +114,10 @@ def test_checkpoint_round_trip_continues_identically(tmp_path):
     for _ in range(3):
         agent.update(buf.sample(32))
     agent.lagrange.update(torch.tensor([0.7]))
-    save_state(tmp_path / "ck", {"agent": agent.state_dict(), "rng": torch.get_rng_state(), "note": (1, "x")})
+    save_state(
+        tmp_path / "ck",
+        {"agent": agent.state_dict(), "rng": torch.get_rng_state(), "note": (1, "x")},
+    )
     copy = SACLagrangian(SMALL)
     state = load_state(tmp_path / "ck")
     copy.load_state_dict(state["agent"])
@@ -105,7 +127,9 @@ def test_checkpoint_round_trip_continues_identically(tmp_path):
     agent.update(batch)
     torch.manual_seed(9)
     copy.update(batch)
-    for a, b in zip(agent.state_dict()["actor"].values(), copy.state_dict()["actor"].values(), strict=True):
+    for a, b in zip(
+        agent.state_dict()["actor"].values(), copy.state_dict()["actor"].values(), strict=True
+    ):
         assert torch.equal(a, b)
     for a, b in zip(agent.critics.parameters(), copy.critics.parameters(), strict=True):
         assert torch.equal(a, b)
@@ -119,5 +143,10 @@ def test_a_corrupt_checkpoint_names_the_file(tmp_path):
 
 
 def test_a_collision_costs_as_much_as_violating_forever():
-    y = cost_target(torch.tensor([1.0, 0.0, 1.0]), torch.tensor([5.0, 5.0, 5.0]), torch.tensor([1.0, 0.0, 0.0]), 0.99)
+    y = cost_target(
+        torch.tensor([1.0, 0.0, 1.0]),
+        torch.tensor([5.0, 5.0, 5.0]),
+        torch.tensor([1.0, 0.0, 0.0]),
+        0.99,
+    )
     assert y.tolist() == pytest.approx([1.0 + 99.0, 0.99 * 5.0, 1.0 + 0.99 * 5.0])

@@ -7,18 +7,24 @@ import copy
 
 import torch
 
-from aa_viz.agents.buffer import ReplayBuffer
-from aa_viz.agents.networks import Actor, CriticEnsemble
-from aa_viz.agents.sac import SACLagrangian
 from aa_viz.config import SACConfig
+from aa_viz.control.buffer import ReplayBuffer
+from aa_viz.control.networks import Actor, CriticEnsemble
+from aa_viz.control.sac import SACLagrangian
 
 SMALL = SACConfig(actor_hidden=(16, 32, 16), critic_hidden=(16, 16), batch_size=32)
 
 
 def batch(n: int = 32) -> dict[str, torch.Tensor]:
     buf = ReplayBuffer(n, 6)
-    buf.add(obs=torch.randn(n, 6) * 5, action=torch.rand(n) * 8 - 4, reward=torch.randn(n),
-            cost=(torch.rand(n) < 0.3).float(), next_obs=torch.randn(n, 6) * 5, terminated=(torch.rand(n) < 0.2).float())
+    buf.add(
+        obs=torch.randn(n, 6) * 5,
+        action=torch.rand(n) * 8 - 4,
+        reward=torch.randn(n),
+        cost=(torch.rand(n) < 0.3).float(),
+        next_obs=torch.randn(n, 6) * 5,
+        terminated=(torch.rand(n) < 0.2).float(),
+    )
     return buf.data
 
 
@@ -37,7 +43,11 @@ def test_actor_backward_equals_autograd():
 
 
 def test_critic_backward_equals_autograd_for_weights_and_input():
-    ens, x, g = CriticEnsemble(7, (16, 16)), torch.randn(40, 7, requires_grad=True), torch.randn(3, 40)
+    ens, x, g = (
+        CriticEnsemble(7, (16, 16)),
+        torch.randn(40, 7, requires_grad=True),
+        torch.randn(3, 40),
+    )
     (g * ens(x)).sum().backward()
     expected = [p.grad.clone() for p in ens.parameters()]
     with torch.no_grad():
@@ -88,7 +98,9 @@ def test_update_equals_autograd_on_the_documented_losses():
         torch.manual_seed(10 + step)
         reference_update(reference, b)
     for name in ("actor", "critics", "targets"):
-        for got, want in zip(getattr(agent, name).parameters(), getattr(reference, name).parameters(), strict=True):
+        for got, want in zip(
+            getattr(agent, name).parameters(), getattr(reference, name).parameters(), strict=True
+        ):
             torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(agent.log_alpha, reference.log_alpha)
 
@@ -103,4 +115,6 @@ def test_bfloat16_matmuls_give_losses_close_to_float32():
     torch.manual_seed(4)
     out16 = bf16.update(b)
     for key in ("critic_loss", "actor_loss"):
-        assert abs(float(out16[key]) - float(out32[key])) <= 0.02 * abs(float(out32[key])) + 1e-3, key
+        assert abs(float(out16[key]) - float(out32[key])) <= 0.02 * abs(float(out32[key])) + 1e-3, (
+            key
+        )

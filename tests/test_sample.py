@@ -26,7 +26,10 @@ def test_sample_loads_as_pairs_with_attribution():
     assert "changes were made" in data.attribution
     assert sorted(pairs["recording_id"].unique()) == [name[:-4] for name in sample.MANUAL_RUNS]
     assert pairs["acc_mode"].unique().to_list() == ["manual"]
-    assert pairs.select(pl.col("ego_v", "lead_v", "gap", "ego_a").is_finite().all()).row(0) == (True,) * 4
+    assert (
+        pairs.select(pl.col("ego_v", "lead_v", "gap", "ego_a").is_finite().all()).row(0)
+        == (True,) * 4
+    )
 
 
 def test_sample_keeps_the_pairs_identity():

@@ -17,11 +17,18 @@ from rerun.chunk import RrdReader
 
 from aa_viz.commands import record
 from aa_viz.errors import OptionError
-from aa_viz.palette import STYLE_COLORS, UNLABELLED_COLOR, hex_to_rgb
-from aa_viz.recording import record_scene
-from aa_viz.rerun_io import recording_id
 from aa_viz.runs import Run
-from aa_viz.scene import LEAD, UNTAGGED, Scene, lane_lines, scene_from_rollouts, scene_from_tracks
+from aa_viz.sinks.palette import STYLE_COLORS, UNLABELLED_COLOR, hex_to_rgb
+from aa_viz.sinks.rerun_streams import recording_id
+from aa_viz.sinks.scene import (
+    LEAD,
+    UNTAGGED,
+    Scene,
+    lane_lines,
+    scene_from_rollouts,
+    scene_from_tracks,
+)
+from aa_viz.sinks.scene_recording import record_scene
 from data_adapters.errors import EmptySelectionError, MissingColumnError
 
 
@@ -78,13 +85,29 @@ def test_positions_mark_absent_vehicles():
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 6), st.integers(0, 4), st.floats(-1e3, 1e3)), min_size=1, max_size=30,
-                unique_by=lambda r: (r[0], r[1])))
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 6), st.integers(0, 4), st.floats(-1e3, 1e3)),
+        min_size=1,
+        max_size=30,
+        unique_by=lambda r: (r[0], r[1]),
+    )
+)
 def test_positions_scatter_every_box_to_its_cell(rows):
     boxes = pl.DataFrame(
-        [(f, f * 0.04, str(v), "normal", x, float(v), 4.0, 2.0, 1.5) for f, v, x in rows], orient="row",
-        schema={"frame": pl.Int64, "t": pl.Float64, "vehicle": pl.String, "group": pl.String, "x": pl.Float64,
-                "y": pl.Float64, "length": pl.Float64, "width": pl.Float64, "height": pl.Float64},
+        [(f, f * 0.04, str(v), "normal", x, float(v), 4.0, 2.0, 1.5) for f, v, x in rows],
+        orient="row",
+        schema={
+            "frame": pl.Int64,
+            "t": pl.Float64,
+            "vehicle": pl.String,
+            "group": pl.String,
+            "x": pl.Float64,
+            "y": pl.Float64,
+            "length": pl.Float64,
+            "width": pl.Float64,
+            "height": pl.Float64,
+        },
     )
     scene = Scene(boxes=boxes, lanes=pl.DataFrame(), title="t", kind="dataset", groups=("normal",))
     xy, group, frames = scene.positions()
@@ -103,7 +126,9 @@ def test_scene_save_load_round_trip(tmp_path):
 
 
 def test_scene_recording_holds_every_vehicle_of_each_frame(tmp_path):
-    scene = scene_from_tracks(tables.tracks().lazy(), tables.tags().lazy(), "01", 0, 1, attribution="highD, cite it")
+    scene = scene_from_tracks(
+        tables.tracks().lazy(), tables.tags().lazy(), "01", 0, 1, attribution="highD, cite it"
+    )
     path = record_scene(scene, tmp_path / "scene.rrd", key="runs/x")
     (store,) = RrdReader(path).recordings()
     assert store.recording_id == recording_id("runs/x", "scene", scene.title)
@@ -112,9 +137,13 @@ def test_scene_recording_holds_every_vehicle_of_each_frame(tmp_path):
     assert vehicles["frame"] == list(range(10))
     assert [len(c) for c in vehicles["Boxes2D:centers"]] == [2] * 5 + [3] * 5
     expected = scene.boxes.sort("frame", "vehicle")
-    assert [lab for frame in vehicles["Boxes2D:labels"] for lab in frame] == expected["vehicle"].to_list()
-    np.testing.assert_allclose([h for frame in vehicles["Boxes2D:half_sizes"] for h in frame],
-                               expected.select(pl.col("length") / 2, pl.col("width") / 2).to_numpy())
+    assert [lab for frame in vehicles["Boxes2D:labels"] for lab in frame] == expected[
+        "vehicle"
+    ].to_list()
+    np.testing.assert_allclose(
+        [h for frame in vehicles["Boxes2D:half_sizes"] for h in frame],
+        expected.select(pl.col("length") / 2, pl.col("width") / 2).to_numpy(),
+    )
     colors = [c for frame in vehicles["Boxes2D:colors"] for c in frame]
     palette = {**STYLE_COLORS, UNTAGGED: UNLABELLED_COLOR}
     want = [int.from_bytes(bytes([*hex_to_rgb(palette[g]), 255]), "big") for g in expected["group"]]
@@ -131,7 +160,9 @@ def test_record_scene_command_from_a_run(tmp_path):
     run.write_table("tags", tables.tags())
     parser = argparse.ArgumentParser()
     record.register(parser.add_subparsers())
-    args = parser.parse_args(["record-scene", str(run.path), "--recording", "01", "--start", "0.2", "--duration", "0.2"])
+    args = parser.parse_args(
+        ["record-scene", str(run.path), "--recording", "01", "--start", "0.2", "--duration", "0.2"]
+    )
     assert args.func(args) == 0
     path = run.path / "recordings" / "scene-01-0.2s-0.2s.rrd"
     assert tables.read_rrd(path)["/scene/vehicles"]["frame"] == [5, 6, 7, 8, 9]
@@ -143,8 +174,22 @@ def test_record_scene_command_from_raw_highd(tmp_path):
     parser = argparse.ArgumentParser()
     record.register(parser.add_subparsers())
     out = tmp_path / "s.rrd"
-    args = parser.parse_args(["record-scene", str(tmp_path / "run"), "--source", "highd", "--path", str(fixture),
-                              "--recording", "01", "--duration", "0.22", "--out", str(out)])
+    args = parser.parse_args(
+        [
+            "record-scene",
+            str(tmp_path / "run"),
+            "--source",
+            "highd",
+            "--path",
+            str(fixture),
+            "--recording",
+            "01",
+            "--duration",
+            "0.22",
+            "--out",
+            str(out),
+        ]
+    )
     assert args.func(args) == 0
     data = tables.read_rrd(out)["/scene/vehicles"]
     assert data["frame"] == list(range(1, 7))  # t = (frame - 1) / 25 in [0, 0.22] s

@@ -12,10 +12,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aa_viz import cli, styles
+from aa_viz import cli
 from aa_viz.config import STYLES, StylesConfig, TraceLabelConfig
 from aa_viz.errors import OptionError
 from aa_viz.runs import Run
+from aa_viz.styles import classify as styles
 from data_adapters.errors import EmptySelectionError, InvalidValueError, MissingColumnError
 from data_adapters.schema import TAG_COLUMNS, TRACE_STYLES
 
@@ -41,18 +42,39 @@ EGO_A = {  # (motion, action) -> ego_a [m/s^2], with lead_a = 0
     ("opening", "leadharder"): -0.3,
 }
 EXPECTED = {
-    "H1-closing-egoharder": "A", "H1-closing-matched": "A", "H1-closing-easing": "AN",
-    "H1-closing-reversing": "N", "H1-steady-egoharder": "A", "H1-steady-matched": "A",
-    "H1-steady-leadharder": "N", "H1-opening-reversing": "A", "H1-opening-easing": "A",
-    "H1-opening-matched": "N", "H1-opening-leadharder": "NC",
-    "H2-closing-egoharder": "A", "H2-closing-matched": "AN", "H2-closing-easing": "N",
-    "H2-closing-reversing": "N", "H2-steady-egoharder": "N", "H2-steady-matched": "N",
-    "H2-steady-leadharder": "N", "H2-opening-reversing": "AN", "H2-opening-easing": "N",
-    "H2-opening-matched": "N", "H2-opening-leadharder": "NC",
-    "H3-closing-egoharder": "AN", "H3-closing-matched": "N", "H3-closing-easing": "NC",
-    "H3-closing-reversing": "C", "H3-steady-egoharder": "N", "H3-steady-matched": "NC",
-    "H3-steady-leadharder": "C", "H3-opening-reversing": "N", "H3-opening-easing": "N",
-    "H3-opening-matched": "C", "H3-opening-leadharder": "C",
+    "H1-closing-egoharder": "A",
+    "H1-closing-matched": "A",
+    "H1-closing-easing": "AN",
+    "H1-closing-reversing": "N",
+    "H1-steady-egoharder": "A",
+    "H1-steady-matched": "A",
+    "H1-steady-leadharder": "N",
+    "H1-opening-reversing": "A",
+    "H1-opening-easing": "A",
+    "H1-opening-matched": "N",
+    "H1-opening-leadharder": "NC",
+    "H2-closing-egoharder": "A",
+    "H2-closing-matched": "AN",
+    "H2-closing-easing": "N",
+    "H2-closing-reversing": "N",
+    "H2-steady-egoharder": "N",
+    "H2-steady-matched": "N",
+    "H2-steady-leadharder": "N",
+    "H2-opening-reversing": "AN",
+    "H2-opening-easing": "N",
+    "H2-opening-matched": "N",
+    "H2-opening-leadharder": "NC",
+    "H3-closing-egoharder": "AN",
+    "H3-closing-matched": "N",
+    "H3-closing-easing": "NC",
+    "H3-closing-reversing": "C",
+    "H3-steady-egoharder": "N",
+    "H3-steady-matched": "NC",
+    "H3-steady-leadharder": "C",
+    "H3-opening-reversing": "N",
+    "H3-opening-easing": "N",
+    "H3-opening-matched": "C",
+    "H3-opening-leadharder": "C",
 }
 
 
@@ -62,7 +84,8 @@ def inputs(rows: list[tuple[float, float, float, float]]) -> pl.DataFrame:
 
 def tag_letters(frame: pl.DataFrame) -> list[str]:
     flags = frame.select(
-        pl.when(pl.col(f"is_{s}")).then(pl.lit(s[0].upper())).otherwise(pl.lit("")).alias(s) for s in STYLES
+        pl.when(pl.col(f"is_{s}")).then(pl.lit(s[0].upper())).otherwise(pl.lit("")).alias(s)
+        for s in STYLES
     )
     return ["".join(row) for row in flags.iter_rows()]
 
@@ -88,7 +111,9 @@ def test_every_tested_leaf_is_in_the_rule_table():
 
 
 def test_docstring_and_readme_list_every_leaf_with_its_condition_and_tags():
-    readme = (Path(__file__).parents[1] / "docs" / "sections" / "styles.md").read_text(encoding="utf-8")
+    readme = (Path(__file__).parents[1] / "docs" / "sections" / "styles.md").read_text(
+        encoding="utf-8"
+    )
     for rule in styles.RULES:
         letters = "+".join(t[0].upper() for t in rule.tags)
         line = f"| {rule.name} | {rule.condition} | {rule.leads_to} | {letters} |"
@@ -97,28 +122,47 @@ def test_docstring_and_readme_list_every_leaf_with_its_condition_and_tags():
 
 
 def test_band_and_dead_band_edges_belong_to_the_lower_branch():
-    tags = styles.classify(inputs([
-        (1.0, 0.0, 0.0, 0.0),  # headway == theta_A: H1
-        (1.5, 0.0, 0.0, 0.0),  # headway == theta_N: H2
-        (1.2, -0.3, 0.0, 0.0),  # rel_v == -eps_v: steady
-        (1.2, 0.0, 0.0, 0.1),  # d == eps_a: matched
-    ])).collect()
+    tags = styles.classify(
+        inputs(
+            [
+                (1.0, 0.0, 0.0, 0.0),  # headway == theta_A: H1
+                (1.5, 0.0, 0.0, 0.0),  # headway == theta_N: H2
+                (1.2, -0.3, 0.0, 0.0),  # rel_v == -eps_v: steady
+                (1.2, 0.0, 0.0, 0.1),  # d == eps_a: matched
+            ]
+        )
+    ).collect()
     assert tags["rule"].to_list() == [
-        "H1-steady-matched", "H2-steady-matched", "H2-steady-matched", "H2-steady-matched",
+        "H1-steady-matched",
+        "H2-steady-matched",
+        "H2-steady-matched",
+        "H2-steady-matched",
     ]
 
 
 def test_thresholds_come_from_the_config():
     row = inputs([(1.2, 0.0, 0.0, 0.0)])
-    assert styles.classify(row, StylesConfig(headway_aggressive=1.3)).collect()["rule"].item() == "H1-steady-matched"
+    assert (
+        styles.classify(row, StylesConfig(headway_aggressive=1.3)).collect()["rule"].item()
+        == "H1-steady-matched"
+    )
     wide = StylesConfig(accel_deadband=0.5, rel_v_deadband=2.0)
-    assert styles.classify(inputs([(1.2, -1.0, 0.3, 0.0)]), wide).collect()["rule"].item() == "H2-steady-matched"
+    assert (
+        styles.classify(inputs([(1.2, -1.0, 0.3, 0.0)]), wide).collect()["rule"].item()
+        == "H2-steady-matched"
+    )
 
 
 def test_horizon_decides_easing_or_reversing():
     row = inputs([(1.2, -1.0, -0.2, 0.0)])  # d = 0.2: nu' = -1 + 0.2 tau
-    assert styles.classify(row, StylesConfig(horizon=2.0)).collect()["rule"].item() == "H2-closing-easing"
-    assert styles.classify(row, StylesConfig(horizon=4.0)).collect()["rule"].item() == "H2-closing-reversing"
+    assert (
+        styles.classify(row, StylesConfig(horizon=2.0)).collect()["rule"].item()
+        == "H2-closing-easing"
+    )
+    assert (
+        styles.classify(row, StylesConfig(horizon=4.0)).collect()["rule"].item()
+        == "H2-closing-reversing"
+    )
 
 
 def test_output_keeps_the_input_columns_and_adds_the_tag_schema():
@@ -154,7 +198,8 @@ def test_tags_depend_only_on_headway_rel_v_and_the_accelerations(rows, seed):
     base = inputs(rows)
     rng = np.random.default_rng(seed)
     other = base.with_columns(
-        ego_v=pl.Series(rng.uniform(6, 40, base.height)), gap=pl.Series(rng.uniform(1, 80, base.height)),
+        ego_v=pl.Series(rng.uniform(6, 40, base.height)),
+        gap=pl.Series(rng.uniform(1, 80, base.height)),
         trace_id=pl.Series([f"x{i}" for i in rng.integers(0, 5, base.height)]),
     )
     tags = [styles.classify(f).collect().select(*TAG_COLUMNS) for f in (base, other)]
@@ -197,18 +242,22 @@ def test_invalid_options_raise_option_errors():
 
 # --- trace labels ------------------------------------------------------------------------------
 def tag_rows(trace: str, letters: list[str]) -> pl.DataFrame:
-    return pl.DataFrame({
-        "trace_id": [trace] * len(letters),
-        **{f"is_{s}": [s[0].upper() in x for x in letters] for s in SCORE},
-    })
+    return pl.DataFrame(
+        {
+            "trace_id": [trace] * len(letters),
+            **{f"is_{s}": [s[0].upper() in x for x in letters] for s in SCORE},
+        }
+    )
 
 
 def test_label_is_the_largest_share_with_ties_and_minimum_share_as_configured():
-    tags = pl.concat([
-        tag_rows("a", ["A", "A", "AN", "C"]),  # shares A 3/4, N 1/4, C 1/4
-        tag_rows("b", ["A", "N", "NC", "AC"]),  # A 2/4 = N 2/4 = C 2/4: a three-way tie
-        tag_rows("c", ["A", "N", "C"]),  # 1/3 each
-    ])
+    tags = pl.concat(
+        [
+            tag_rows("a", ["A", "A", "AN", "C"]),  # shares A 3/4, N 1/4, C 1/4
+            tag_rows("b", ["A", "N", "NC", "AC"]),  # A 2/4 = N 2/4 = C 2/4: a three-way tie
+            tag_rows("c", ["A", "N", "C"]),  # 1/3 each
+        ]
+    )
     out = styles.label_traces(tags)
     assert out.schema == pl.Schema(TRACE_STYLES)
     assert out["trace_id"].to_list() == ["a", "b", "c"]
@@ -225,15 +274,22 @@ def test_label_is_the_largest_share_with_ties_and_minimum_share_as_configured():
 # --- statistics --------------------------------------------------------------------------------
 def hand_tags() -> pl.DataFrame:
     """Five rows: ego_a, headway, tags and leaf chosen by hand."""
-    return pl.DataFrame({
-        "ego_a": [0.2, 0.2, -0.2, -0.1, 0.0],
-        "headway": [0.9, 0.95, 1.9, 1.4, 1.2],
-        "is_aggressive": [True, True, False, False, False],
-        "is_normal": [False, True, True, True, True],
-        "is_conservative": [False, False, True, False, False],
-        "rule": ["H1-closing-egoharder", "H1-closing-easing", "H3-closing-easing",
-                 "H2-closing-easing", "H2-steady-matched"],
-    })
+    return pl.DataFrame(
+        {
+            "ego_a": [0.2, 0.2, -0.2, -0.1, 0.0],
+            "headway": [0.9, 0.95, 1.9, 1.4, 1.2],
+            "is_aggressive": [True, True, False, False, False],
+            "is_normal": [False, True, True, True, True],
+            "is_conservative": [False, False, True, False, False],
+            "rule": [
+                "H1-closing-egoharder",
+                "H1-closing-easing",
+                "H3-closing-easing",
+                "H2-closing-easing",
+                "H2-steady-matched",
+            ],
+        }
+    )
 
 
 def test_statistics_match_a_hand_computed_example():
@@ -254,12 +310,16 @@ def test_statistics_match_a_hand_computed_example():
     normal_h = stats.headway_pdf.filter(pl.col("style") == "normal")["density"].to_list()
     assert normal_h == pytest.approx([0.25, 0.75])
     for pdf in (stats.accel_pdf, stats.headway_pdf):
-        mass = pdf.group_by("style").agg(((pl.col("bin_right") - pl.col("bin_left")) * pl.col("density")).sum())
+        mass = pdf.group_by("style").agg(
+            ((pl.col("bin_right") - pl.col("bin_left")) * pl.col("density")).sum()
+        )
         assert mass.to_series(1).to_list() == pytest.approx([1.0, 1.0, 1.0])
     by_rule = stats.counts_by_rule
     assert by_rule["rule"].to_list() == [r.name for r in styles.RULES]
     assert by_rule["n_rows"].sum() == 5
-    assert by_rule.filter(pl.col("rule") == "H2-closing-easing")["share_of_rows"].item() == pytest.approx(0.2)
+    assert by_rule.filter(pl.col("rule") == "H2-closing-easing")[
+        "share_of_rows"
+    ].item() == pytest.approx(0.2)
 
 
 def test_statistics_of_a_style_without_tags_are_null_not_nan():
@@ -273,14 +333,22 @@ def test_statistics_of_a_style_without_tags_are_null_not_nan():
 
 # --- filters -----------------------------------------------------------------------------------
 def test_filter_tags_keeps_rows_that_pass_every_criterion():
-    tags = pl.DataFrame({
-        "recording_id": ["r1", "r1", "r2", "r2"], "trace_id": ["a", "a", "b", "c"],
-        "vehicle_class": ["car", "car", "car", "truck"], "ego_v": [10.0, 20.0, 20.0, 30.0],
-    })
-    trace_styles = pl.DataFrame({"trace_id": ["a", "b", "c"], "label": ["normal", "aggressive", None]})
+    tags = pl.DataFrame(
+        {
+            "recording_id": ["r1", "r1", "r2", "r2"],
+            "trace_id": ["a", "a", "b", "c"],
+            "vehicle_class": ["car", "car", "car", "truck"],
+            "ego_v": [10.0, 20.0, 20.0, 30.0],
+        }
+    )
+    trace_styles = pl.DataFrame(
+        {"trace_id": ["a", "b", "c"], "label": ["normal", "aggressive", None]}
+    )
     assert styles.filter_tags(tags).collect().height == 4
     assert styles.filter_tags(tags, recordings=["r2"]).collect()["trace_id"].to_list() == ["b", "c"]
-    assert styles.filter_tags(tags, vehicle_classes=["truck"]).collect()["trace_id"].to_list() == ["c"]
+    assert styles.filter_tags(tags, vehicle_classes=["truck"]).collect()["trace_id"].to_list() == [
+        "c"
+    ]
     assert styles.filter_tags(tags, speed_range=(20.0, 30.0)).collect().height == 3
     picked = styles.filter_tags(tags, labels=["normal", "aggressive"], trace_styles=trace_styles)
     assert picked.collect()["trace_id"].to_list() == ["a", "a", "b"]
@@ -291,7 +359,7 @@ def test_filter_tags_keeps_rows_that_pass_every_criterion():
 # --- real data and the command -------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def openacc_following() -> pl.DataFrame:
-    from aa_viz.following import extract_following
+    from aa_viz.data.extract import extract_following
     from data_adapters import openacc
 
     return extract_following(openacc.read(FIXTURES / "openacc")).following.lazy().collect()
@@ -299,7 +367,7 @@ def openacc_following() -> pl.DataFrame:
 
 @pytest.fixture(scope="module")
 def sample_following() -> pl.DataFrame:
-    from aa_viz.following import extract_following
+    from aa_viz.data.extract import extract_following
     from data_adapters import sample
 
     return extract_following(sample.read()).following.lazy().collect()
@@ -322,31 +390,47 @@ def test_sample_tags_lean_the_way_the_paper_reports(sample_following):
     summary = styles.style_statistics(styles.classify(sample_following)).summary
     by = {row["style"]: row for row in summary.iter_rows(named=True)}
     assert by["conservative"]["share_braking"] > 0.5 > by["aggressive"]["share_braking"]
-    assert by["aggressive"]["headway_mode"] < by["normal"]["headway_mode"] < by["conservative"]["headway_mode"]
+    assert (
+        by["aggressive"]["headway_mode"]
+        < by["normal"]["headway_mode"]
+        < by["conservative"]["headway_mode"]
+    )
 
 
 def leaf_following() -> pl.DataFrame:
     """The 33 hand-built leaf rows as a following-like table, one trace per headway band."""
-    rows = [(HEADWAY[r.band], REL_V[r.motion], EGO_A[(r.motion, r.action)], 0.0) for r in styles.RULES]
+    rows = [
+        (HEADWAY[r.band], REL_V[r.motion], EGO_A[(r.motion, r.action)], 0.0) for r in styles.RULES
+    ]
     return inputs(rows).with_columns(trace_id=pl.Series([r.band for r in styles.RULES]))
 
 
 def test_classify_command_writes_tables_manifest_and_prints_the_paper(tmp_path, capsys):
     run = Run.create(tmp_path / "run")
     run.write_table("following", leaf_following())
-    assert cli.main(["classify", str(run.path), "--styles-horizon", "2.5", "--label-min-share", "0.2"]) == 0
+    assert (
+        cli.main(["classify", str(run.path), "--styles-horizon", "2.5", "--label-min-share", "0.2"])
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "0.924M" in printed and "85% braking" in printed and "73% accelerating" in printed
     tags, trace_styles = run.read("tags"), run.read("trace_styles")
     assert tags.height == len(styles.RULES)
     assert trace_styles["trace_id"].to_list() == ["H1", "H2", "H3"]
-    assert trace_styles["label"].to_list() == ["aggressive", "normal", "normal"]  # H3: N 7/11, C 6/11
+    assert trace_styles["label"].to_list() == [
+        "aggressive",
+        "normal",
+        "normal",
+    ]  # H3: N 7/11, C 6/11
     assert run.read("style_summary")["style"].to_list() == list(STYLES)
     step = json.loads((run.path / "manifest.json").read_text())["steps"][-1]
     assert step["command"] == "classify"
     assert step["config"]["styles"]["horizon"] == 2.5
     assert step["counts"]["rows"] == tags.height
-    assert sum(step["counts"]["tags"].values()) == tags.select(pl.col("^is_.*$").sum()).sum_horizontal().item()
+    assert (
+        sum(step["counts"]["tags"].values())
+        == tags.select(pl.col("^is_.*$").sum()).sum_horizontal().item()
+    )
 
 
 def test_classify_command_reports_user_errors_in_one_line(tmp_path, capsys):
@@ -355,7 +439,9 @@ def test_classify_command_reports_user_errors_in_one_line(tmp_path, capsys):
     run = Run.create(tmp_path / "empty")
     assert cli.main(["classify", str(run.path)]) == 2
     err = capsys.readouterr().err
-    assert "following.parquet" in err and "aa-viz ingest" in err and len(err.strip().splitlines()) == 1
+    assert (
+        "following.parquet" in err and "aa-viz ingest" in err and len(err.strip().splitlines()) == 1
+    )
     run.write_table("following", inputs([(1.0, 0.0, 0.0, 0.0)]).with_columns(trace_id=pl.lit("t")))
     assert cli.main(["classify", str(run.path), "--styles-horizon", "-1"]) == 2
     assert "horizon" in capsys.readouterr().err
@@ -363,7 +449,13 @@ def test_classify_command_reports_user_errors_in_one_line(tmp_path, capsys):
 
 
 def test_pdf_support_is_where_densities_exceed_a_thousandth_of_the_peak():
-    pdf = pl.DataFrame({"style": ["normal"] * 4, "bin_left": [0.0, 0.5, 1.0, 1.5], "bin_right": [0.5, 1.0, 1.5, 2.0],
-                        "density": [0.0005, 2.0, 0.01, 0.001]})
+    pdf = pl.DataFrame(
+        {
+            "style": ["normal"] * 4,
+            "bin_left": [0.0, 0.5, 1.0, 1.5],
+            "bin_right": [0.5, 1.0, 1.5, 2.0],
+            "density": [0.0005, 2.0, 0.01, 0.001],
+        }
+    )
     assert styles.pdf_support(pdf) == (0.5, 1.5)  # 0.001 is not above 2.0 / 1000 = 0.002, 0.01 is
     assert styles.pdf_support(pdf.clear()) is None

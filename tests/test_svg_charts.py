@@ -24,7 +24,14 @@ def parse(svg: str) -> ET.Element:
 
 
 def test_nice_ticks_by_hand():
-    assert nice_ticks(0.0, 1.0) == [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]  # even split 0.25: nearest round 0.2
+    assert nice_ticks(0.0, 1.0) == [
+        0.0,
+        0.2,
+        0.4,
+        0.6,
+        0.8,
+        1.0,
+    ]  # even split 0.25: nearest round 0.2
     assert nice_ticks(-2.3, 3.5) == [-2.0, -1.0, 0.0, 1.0, 2.0, 3.0]
     assert nice_ticks(0.0, 4.6) == [0.0, 1.0, 2.0, 3.0, 4.0]
     assert nice_ticks(2.0, 2.0) == [2.0]
@@ -42,9 +49,14 @@ def test_ticks_are_inside_the_range_evenly_spaced_and_few(lo, span):
 def pdf_table() -> pl.DataFrame:
     edges = [0.0, 0.5, 1.0, 1.5, 2.0]
     rows = []
-    for style, densities in {"aggressive": [0.2, 1.2, 0.4, 0.2], "normal": [0.0, 0.4, 1.0, 0.6]}.items():
+    for style, densities in {
+        "aggressive": [0.2, 1.2, 0.4, 0.2],
+        "normal": [0.0, 0.4, 1.0, 0.6],
+    }.items():
         for i, d in enumerate(densities):
-            rows.append({"style": style, "bin_left": edges[i], "bin_right": edges[i + 1], "density": d})
+            rows.append(
+                {"style": style, "bin_left": edges[i], "bin_right": edges[i + 1], "density": d}
+            )
     return pl.DataFrame(rows)
 
 
@@ -57,7 +69,9 @@ def test_pdf_has_one_step_line_and_one_mode_line_per_style():
     assert len(dashed) == 2
     frame = Frame()
     x_mode = float(dashed[0].get("x1"))  # 0.75 s on an axis from 0 to 2 s
-    assert x_mode == pytest.approx(frame.left + 0.375 * (frame.width - frame.left - frame.right), abs=0.1)
+    assert x_mode == pytest.approx(
+        frame.left + 0.375 * (frame.width - frame.left - frame.right), abs=0.1
+    )
     texts = [t.text for t in root.iter(f"{SVG}text")]
     assert "headway [s]" in texts and "PDF" in texts and "aggressive" in texts
 
@@ -69,20 +83,36 @@ def test_empty_pdf_draws_axes_only():
 
 
 def test_bar_heights_are_proportional_to_the_shares():
-    summary = pl.DataFrame({"style": ["aggressive", "normal", "conservative"], "share_braking": [0.4, 0.5, 0.6],
-                            "share_accelerating": [0.6, 0.5, 0.4]})
+    summary = pl.DataFrame(
+        {
+            "style": ["aggressive", "normal", "conservative"],
+            "share_braking": [0.4, 0.5, 0.6],
+            "share_accelerating": [0.6, 0.5, 0.4],
+        }
+    )
     root = parse(shares_svg(summary))
     bars = [r for r in root.findall(f"{SVG}rect") if r.find(f"{SVG}title") is not None]
     assert len(bars) == 6
     heights = {r.find(f"{SVG}title").text: float(r.get("height")) for r in bars}
-    assert heights["aggressive: 40.0%"] / heights["aggressive: 60.0%"] == pytest.approx(0.4 / 0.6, rel=1e-3)
+    assert heights["aggressive: 40.0%"] / heights["aggressive: 60.0%"] == pytest.approx(
+        0.4 / 0.6, rel=1e-3
+    )
 
 
 def test_a_style_without_actions_gets_no_bars():
-    summary = pl.DataFrame({"style": ["aggressive", "normal"], "share_braking": [None, 0.5],
-                            "share_accelerating": [None, 0.5]}, schema_overrides={"share_braking": pl.Float64,
-                                                                                  "share_accelerating": pl.Float64})
-    bars = [r for r in parse(shares_svg(summary)).findall(f"{SVG}rect") if r.find(f"{SVG}title") is not None]
+    summary = pl.DataFrame(
+        {
+            "style": ["aggressive", "normal"],
+            "share_braking": [None, 0.5],
+            "share_accelerating": [None, 0.5],
+        },
+        schema_overrides={"share_braking": pl.Float64, "share_accelerating": pl.Float64},
+    )
+    bars = [
+        r
+        for r in parse(shares_svg(summary)).findall(f"{SVG}rect")
+        if r.find(f"{SVG}title") is not None
+    ]
     assert [b.find(f"{SVG}title").text for b in bars] == ["normal: 50.0%", "normal: 50.0%"]
 
 

@@ -37,8 +37,10 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pl.DataFram
     folder = tmp_path_factory.mktemp("synthetic")
     (tracks_file,) = generate(folder, SMALL)
     assert tracks_file == folder / "01_tracks.csv"
-    return {kind: pl.read_csv(folder / f"01_{kind}.csv")
-            for kind in ("tracks", "tracksMeta", "recordingMeta")} | {"folder": folder}
+    return {
+        kind: pl.read_csv(folder / f"01_{kind}.csv")
+        for kind in ("tracks", "tracksMeta", "recordingMeta")
+    } | {"folder": folder}
 
 
 @pytest.fixture(scope="module")
@@ -72,10 +74,17 @@ def test_recording_meta_says_synthetic_and_matches_the_tracks(recording: dict) -
 
 
 def test_meta_aggregates_match_the_tracks(recording: dict) -> None:
-    per_id = recording["tracks"].group_by("id").agg(
-        n=pl.len(), first=pl.col("frame").min(), last=pl.col("frame").max(),
-        changes=(pl.col("laneId").diff() != 0).sum(), vmax=pl.col("xVelocity").abs().max(),
-        min_dhw=pl.col("dhw").filter(pl.col("dhw") > 0).min().fill_null(-1.0),
+    per_id = (
+        recording["tracks"]
+        .group_by("id")
+        .agg(
+            n=pl.len(),
+            first=pl.col("frame").min(),
+            last=pl.col("frame").max(),
+            changes=(pl.col("laneId").diff() != 0).sum(),
+            vmax=pl.col("xVelocity").abs().max(),
+            min_dhw=pl.col("dhw").filter(pl.col("dhw") > 0).min().fill_null(-1.0),
+        )
     )
     m = recording["tracksMeta"].join(per_id, on="id")
     assert m.height == recording["tracksMeta"].height
@@ -112,18 +121,29 @@ def test_directions_lanes_and_velocity_signs(recording: dict, along: pl.DataFram
 def test_positions_speeds_and_accelerations_integrate_frame_to_frame(recording: dict) -> None:
     """x(f) - x(f-1) = mean xVelocity * dt and xVelocity(f) - xVelocity(f-1) = xAcceleration(f) * dt,
     up to the 0.01 rounding of the files (dt = 1/25 s)."""
-    t = recording["tracks"].sort("id", "frame").with_columns(
-        dx=pl.col("x").diff().over("id"), dv=pl.col("xVelocity").diff().over("id"),
-        v_mean=((pl.col("xVelocity") + pl.col("xVelocity").shift(1)) / 2).over("id"),
-    ).drop_nulls()
+    t = (
+        recording["tracks"]
+        .sort("id", "frame")
+        .with_columns(
+            dx=pl.col("x").diff().over("id"),
+            dv=pl.col("xVelocity").diff().over("id"),
+            v_mean=((pl.col("xVelocity") + pl.col("xVelocity").shift(1)) / 2).over("id"),
+        )
+        .drop_nulls()
+    )
     assert ((t["dx"] - t["v_mean"] * 0.04).abs() <= 0.0101).all()
     assert ((t["dv"] - t["xAcceleration"] * 0.04).abs() <= 0.0101).all()
     assert t["xAcceleration"].abs().max() > 0.5  # not a constant-speed trivial case
 
 
 def test_dhw_is_the_bumper_gap_to_the_preceding_vehicle(along: pl.DataFrame) -> None:
-    lead = along.select("frame", pl.col("id").alias("precedingId"), lead_rear="rear",
-                        lead_lane="laneId", lead_xv="xVelocity")
+    lead = along.select(
+        "frame",
+        pl.col("id").alias("precedingId"),
+        lead_rear="rear",
+        lead_lane="laneId",
+        lead_xv="xVelocity",
+    )
     f = along.filter(pl.col("precedingId") > 0).join(lead, on=["frame", "precedingId"], how="left")
     assert f["lead_rear"].null_count() == 0  # the preceding vehicle is there at that frame
     assert (f["lead_lane"] == f["laneId"]).all()
@@ -146,7 +166,8 @@ def test_thw_and_ttc_follow_from_dhw_and_speeds(along: pl.DataFrame) -> None:
 def _expected_neighbours(along: pl.DataFrame, frames: int = 200) -> pl.DataFrame:
     """Brute force over every pair of vehicles at the same frame, for the first `frames` frames."""
     t = along.filter(pl.col("frame") <= frames).select(
-        "frame", "id", "laneId", "drivingDirection", "front", "rear")
+        "frame", "id", "laneId", "drivingDirection", "front", "rear"
+    )
     o = t.select("frame", o_id="id", o_lane="laneId", o_front="front", o_rear="rear")
     pairs = t.join(o, on="frame").filter(pl.col("id") != pl.col("o_id"))
     left = pl.when(pl.col("drivingDirection") == 1).then(1).otherwise(-1)
@@ -155,14 +176,21 @@ def _expected_neighbours(along: pl.DataFrame, frames: int = 200) -> pl.DataFrame
         lane = pairs.filter(pl.col("o_lane") == pl.col("laneId") + offset)
         ahead = lane.filter(pl.col("o_rear") > pl.col("front")).sort("o_rear")
         behind = lane.filter(pl.col("o_front") < pl.col("rear")).sort("o_front", descending=True)
-        names = {k: f"{side}{k}Id" if side else f"{k.lower()}Id" for k in ("Preceding", "Following", "Alongside")}
+        names = {
+            k: f"{side}{k}Id" if side else f"{k.lower()}Id"
+            for k in ("Preceding", "Following", "Alongside")
+        }
         parts = [(ahead, names["Preceding"]), (behind, names["Following"])]
         if side:
-            beside = lane.filter((pl.col("o_rear") <= pl.col("front")) & (pl.col("o_front") >= pl.col("rear")))
+            beside = lane.filter(
+                (pl.col("o_rear") <= pl.col("front")) & (pl.col("o_front") >= pl.col("rear"))
+            )
             parts.append((beside.sort("o_rear", descending=True), names["Alongside"]))
         for frame, col in parts:
             nearest = frame.group_by("frame", "id").agg(pl.col("o_id").first().alias(col))
-            out = out.join(nearest, on=["frame", "id"], how="left").with_columns(pl.col(col).fill_null(0))
+            out = out.join(nearest, on=["frame", "id"], how="left").with_columns(
+                pl.col(col).fill_null(0)
+            )
     return out
 
 
@@ -179,18 +207,26 @@ def test_every_neighbour_id_matches_a_brute_force_search(along: pl.DataFrame) ->
 
 def test_lane_changes_and_leader_changes_happen(recording: dict, along: pl.DataFrame) -> None:
     assert (recording["tracksMeta"]["numLaneChanges"] > 0).sum() >= 2
-    t = along.sort("id", "frame").with_columns(prev_leader=pl.col("precedingId").shift(1).over("id"))
-    switches = t.filter((pl.col("prev_leader") > 0) & (pl.col("precedingId") > 0)
-                        & (pl.col("prev_leader") != pl.col("precedingId")))
+    t = along.sort("id", "frame").with_columns(
+        prev_leader=pl.col("precedingId").shift(1).over("id")
+    )
+    switches = t.filter(
+        (pl.col("prev_leader") > 0)
+        & (pl.col("precedingId") > 0)
+        & (pl.col("prev_leader") != pl.col("precedingId"))
+    )
     assert switches.height > 0
     # a vehicle changing into a lane becomes the new leader of the vehicle behind it there
     moved = t.with_columns(prev_lane=pl.col("laneId").shift(1).over("id")).filter(
-        pl.col("prev_lane").is_not_null() & (pl.col("prev_lane") != pl.col("laneId")))
+        pl.col("prev_lane").is_not_null() & (pl.col("prev_lane") != pl.col("laneId"))
+    )
     cut_in = switches.join(moved.select("frame", precedingId="id"), on=["frame", "precedingId"])
     assert cut_in.height > 0
 
 
-def test_trucks_are_longer_and_keep_to_the_two_rightmost_lanes(along: pl.DataFrame, recording: dict) -> None:
+def test_trucks_are_longer_and_keep_to_the_two_rightmost_lanes(
+    along: pl.DataFrame, recording: dict
+) -> None:
     meta = recording["tracksMeta"]
     trucks, cars = meta.filter(pl.col("class") == "Truck"), meta.filter(pl.col("class") == "Car")
     assert trucks["width"].min() > cars["width"].max()
@@ -213,24 +249,39 @@ def test_a_recording_does_not_depend_on_how_many_are_generated(tmp_path: Path) -
     assert [p.name for p in two] == ["01_tracks.csv", "02_tracks.csv"]
     assert one[0].read_bytes() == two[0].read_bytes() != two[1].read_bytes()
     assert sorted(p.name for p in (tmp_path / "two").iterdir()) == [
-        "01_recordingMeta.csv", "01_tracks.csv", "01_tracksMeta.csv",
-        "02_recordingMeta.csv", "02_tracks.csv", "02_tracksMeta.csv"]
+        "01_recordingMeta.csv",
+        "01_tracks.csv",
+        "01_tracksMeta.csv",
+        "02_recordingMeta.csv",
+        "02_tracks.csv",
+        "02_tracksMeta.csv",
+    ]
 
 
-@pytest.mark.parametrize("change", [
-    {"n_recordings": 0}, {"duration_s": -1.0}, {"duration_s": 0.01}, {"lanes_per_direction": 0},
-    {"lanes_per_direction": 9}, {"demand_veh_h_lane": float("nan")}, {"demand_veh_h_lane": 0.0},
-    {"road_length_m": 5000.0}, {"time_gap_normal": (1.7, 1.3)}, {"style_shares": (0.0, 0.0, 0.0)},
-    {"car_length_m": (4.0,)},
-])
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"n_recordings": 0},
+        {"duration_s": -1.0},
+        {"duration_s": 0.01},
+        {"lanes_per_direction": 0},
+        {"lanes_per_direction": 9},
+        {"demand_veh_h_lane": float("nan")},
+        {"demand_veh_h_lane": 0.0},
+        {"road_length_m": 5000.0},
+        {"time_gap_normal": (1.7, 1.3)},
+        {"style_shares": (0.0, 0.0, 0.0)},
+        {"car_length_m": (4.0,)},
+    ],
+)
 def test_bad_config_raises_option_error_naming_the_field(change: dict) -> None:
     with pytest.raises(OptionError, match="SyntheticConfig"):
         SyntheticConfig(**change)
 
 
 def test_generated_files_read_back_through_the_highd_reader(recording: dict) -> None:
-    from aa_viz.following import pairs_from_tracks
     from data_adapters import highd
+    from data_adapters.pairing import pairs_from_tracks
     from data_adapters.schema import TRACKS
 
     tracks = highd.read_tracks(recording["folder"])
@@ -245,12 +296,23 @@ def test_generated_files_read_back_through_the_highd_reader(recording: dict) -> 
 
 
 @settings(max_examples=6, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), lanes=st.integers(1, 4), demand=st.floats(600.0, 2500.0),
-       lane_change_rate=st.floats(0.0, 1.0))
-def test_any_config_gives_gaps_lanes_and_meta_that_agree(seed: int, lanes: int, demand: float,
-                                                          lane_change_rate: float) -> None:
-    cfg = SyntheticConfig(duration_s=4.0, warmup_s=30.0, lanes_per_direction=lanes, seed=seed,
-                          demand_veh_h_lane=demand, lane_change_rate=lane_change_rate)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    lanes=st.integers(1, 4),
+    demand=st.floats(600.0, 2500.0),
+    lane_change_rate=st.floats(0.0, 1.0),
+)
+def test_any_config_gives_gaps_lanes_and_meta_that_agree(
+    seed: int, lanes: int, demand: float, lane_change_rate: float
+) -> None:
+    cfg = SyntheticConfig(
+        duration_s=4.0,
+        warmup_s=30.0,
+        lanes_per_direction=lanes,
+        seed=seed,
+        demand_veh_h_lane=demand,
+        lane_change_rate=lane_change_rate,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         generate(tmp, cfg)
         t = pl.read_csv(Path(tmp) / "01_tracks.csv")

@@ -16,14 +16,15 @@ import pytest
 import torch
 from agent_data import HeadwaySeeker, following
 
-from aa_viz.agents.checkpoint import load_state
-from aa_viz.agents.style_data import style_trace_ids
-from aa_viz.agents.train import measured_violations, selection_score, train_agent, train_agents
 from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
-from aa_viz.evaluate_agents import evaluate_agents
-from aa_viz.models.regressor import FEATURES, Regressor
+from aa_viz.control.agent_evaluation import evaluate_agents
+from aa_viz.control.checkpoint import load_state
+from aa_viz.control.pool import train_agents
+from aa_viz.control.style_data import style_trace_ids
+from aa_viz.control.trainer import measured_violations, selection_score, train_agent
+from aa_viz.data.batches import batch_traces
+from aa_viz.predictors.regressor import FEATURES, Regressor
 from aa_viz.runs import Run
-from aa_viz.traces import batch_traces
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_SAC = SACConfig(random_episodes=10, buffer_size=20_000, lambda_lr=0.2)
@@ -35,11 +36,23 @@ def test_short_training_removes_violations_and_raises_the_return(tmp_path):
     # (on the validation traces within the episode); the stand-in regressor asks for 1.5 s.
     train = batch_traces(following(n_traces=4, steps=40, headway0=1.15, lead_speed=19.0))
     val = batch_traces(following(n_traces=2, steps=40, headway0=1.15, lead_speed=18.5, seed=1))
-    sac = SACConfig(actor_hidden=(32, 64, 32), critic_hidden=(32, 32), update_every=1, random_episodes=10,
-                    buffer_size=20_000, lambda_lr=0.2)
+    sac = SACConfig(
+        actor_hidden=(32, 64, 32),
+        critic_hidden=(32, 32),
+        update_every=1,
+        random_episodes=10,
+        buffer_size=20_000,
+        lambda_lr=0.2,
+    )
     metrics = train_agent(
-        train, val, HeadwaySeeker(), tmp_path, sac, TINY_ENV,
-        AgentTrainingConfig(episodes=80, n_envs=8, eval_every=10, checkpoint_every=1000), progress=False,
+        train,
+        val,
+        HeadwaySeeker(),
+        tmp_path,
+        sac,
+        TINY_ENV,
+        AgentTrainingConfig(episodes=80, n_envs=8, eval_every=10, checkpoint_every=1000),
+        progress=False,
     )
     evals = metrics.filter(pl.col("kind") == "eval")
     assert evals["violation_rate"][0] > 0.0
@@ -51,13 +64,18 @@ def test_short_training_removes_violations_and_raises_the_return(tmp_path):
 def test_measured_violation_per_episode_or_per_step():
     avoidable, steps = torch.tensor([0.0, 3.0, 1.0]), torch.tensor([100.0, 100.0, 50.0])
     assert measured_violations(avoidable, steps, "episode").tolist() == [0.0, 1.0, 1.0]
-    assert measured_violations(avoidable, steps, "step").tolist() == pytest.approx([0.0, 0.03, 0.02])
+    assert measured_violations(avoidable, steps, "step").tolist() == pytest.approx(
+        [0.0, 0.03, 0.02]
+    )
 
 
 def test_best_model_is_safe_first_then_highest_return():
     safe_low = {"return": 10.0, "avoidable_violations": 0}
     safe_high = {"return": 50.0, "avoidable_violations": 0}
-    unsafe_high, unsafer = {"return": 180.0, "avoidable_violations": 2}, {"return": 190.0, "avoidable_violations": 9}
+    unsafe_high, unsafer = (
+        {"return": 180.0, "avoidable_violations": 2},
+        {"return": 190.0, "avoidable_violations": 9},
+    )
     ranked = sorted([unsafer, safe_low, unsafe_high, safe_high], key=selection_score, reverse=True)
     assert ranked == [safe_high, safe_low, unsafe_high, unsafer]
 
@@ -65,12 +83,22 @@ def test_best_model_is_safe_first_then_highest_return():
 def test_resume_in_process_is_exact(tmp_path):
     batch = batch_traces(following(n_traces=4, steps=25))
     cfg = AgentTrainingConfig(episodes=24, n_envs=4, eval_every=8, checkpoint_every=8)
-    sac = SACConfig(actor_hidden=(16, 32, 16), critic_hidden=(16, 16), random_episodes=4, batch_size=32)
+    sac = SACConfig(
+        actor_hidden=(16, 32, 16), critic_hidden=(16, 16), random_episodes=4, batch_size=32
+    )
     args = (batch.select([0, 1, 2]), batch.select([3]), HeadwaySeeker())
     whole = train_agent(*args, tmp_path / "whole", sac, TINY_ENV, cfg, progress=False)
-    train_agent(*args, tmp_path / "split", sac, TINY_ENV, AgentTrainingConfig(**{**cfg.__dict__, "episodes": 12}),
-                progress=False)
-    resumed = train_agent(*args, tmp_path / "split", sac, TINY_ENV, cfg, resume=True, progress=False)
+    train_agent(
+        *args,
+        tmp_path / "split",
+        sac,
+        TINY_ENV,
+        AgentTrainingConfig(**{**cfg.__dict__, "episodes": 12}),
+        progress=False,
+    )
+    resumed = train_agent(
+        *args, tmp_path / "split", sac, TINY_ENV, cfg, resume=True, progress=False
+    )
     trained = pl.col("kind") == "train"
     assert resumed.filter(trained).equals(whole.filter(trained))
     assert_same_agent(tmp_path / "whole" / "checkpoint", tmp_path / "split" / "checkpoint")
@@ -92,20 +120,58 @@ def tiny_run(path: Path) -> Run:
     table = following(n_traces=9, steps=60)  # 60, 55, ..., 20 samples
     run.write_table("following", table)
     ids = sorted(table["trace_id"].unique().to_list())
-    run.write_table("splits", pl.DataFrame({"trace_id": ids, "split": ["train"] * 5 + ["val"] * 2 + ["test"] * 2}))
-    run.write_table("trace_styles", pl.DataFrame({
-        "trace_id": ids, "n_steps": list(range(60, 15, -5)), "share_aggressive": [0.1] * 9, "share_normal": [0.8] * 9,
-        "share_conservative": [0.1] * 9, "label": ["normal"] * 9,
-    }))
+    run.write_table(
+        "splits",
+        pl.DataFrame({"trace_id": ids, "split": ["train"] * 5 + ["val"] * 2 + ["test"] * 2}),
+    )
+    run.write_table(
+        "trace_styles",
+        pl.DataFrame(
+            {
+                "trace_id": ids,
+                "n_steps": list(range(60, 15, -5)),
+                "share_aggressive": [0.1] * 9,
+                "share_normal": [0.8] * 9,
+                "share_conservative": [0.1] * 9,
+                "label": ["normal"] * 9,
+            }
+        ),
+    )
     torch.manual_seed(0)
-    model = Regressor(RegressorConfig(hidden=(8,), dropout=(0.0,)), torch.zeros(len(FEATURES)), torch.ones(len(FEATURES)))
+    model = Regressor(
+        RegressorConfig(hidden=(8,), dropout=(0.0,)),
+        torch.zeros(len(FEATURES)),
+        torch.ones(len(FEATURES)),
+    )
     model.save(run.subdir("models") / "dnn_normal.safetensors")
     return run
 
 
-CLI_OPTIONS = ["--style", "normal", "--ego-drl-styles", "", "--episodes", "36", "--checkpoint-every", "12",
-               "--eval-every", "12", "--n-envs", "4", "--random-episodes", "6", "--limit-start-episode", "6",
-               "--actor-hidden", "16,32,16", "--critic-hidden", "16,16", "--batch-size", "32", "--quiet"]
+CLI_OPTIONS = [
+    "--style",
+    "normal",
+    "--ego-drl-styles",
+    "",
+    "--episodes",
+    "36",
+    "--checkpoint-every",
+    "12",
+    "--eval-every",
+    "12",
+    "--n-envs",
+    "4",
+    "--random-episodes",
+    "6",
+    "--limit-start-episode",
+    "6",
+    "--actor-hidden",
+    "16,32,16",
+    "--critic-hidden",
+    "16,16",
+    "--batch-size",
+    "32",
+    "--quiet",
+]
 
 
 def cli(run: Path, *extra: str) -> list[str]:
@@ -117,7 +183,9 @@ def trained_run(tmp_path_factory):
     """A tiny run trained once uninterrupted through the CLI."""
     run = tiny_run(tmp_path_factory.mktemp("whole"))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run(cli(run.path), cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        cli(run.path), cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     return run
 
@@ -126,40 +194,66 @@ def test_killed_cli_resumes_to_the_uninterrupted_result(trained_run, tmp_path):
     run = tiny_run(tmp_path / "killed")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     checkpoint = run.path / "agents" / "normal" / "cdrl" / "checkpoint.json"
-    proc = subprocess.Popen(cli(run.path), cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        cli(run.path), cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
     while not checkpoint.is_file() and proc.poll() is None:
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
-    assert load_state(checkpoint.with_suffix(""))["loop"]["episodes"] < 36, "killed too late to test resume"
-    done = subprocess.run(cli(run.path, "--resume"), cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert load_state(checkpoint.with_suffix(""))["loop"]["episodes"] < 36, (
+        "killed too late to test resume"
+    )
+    done = subprocess.run(
+        cli(run.path, "--resume"), cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
-    assert_same_agent(trained_run.path / "agents/normal/cdrl/checkpoint", checkpoint.with_suffix(""))
+    assert_same_agent(
+        trained_run.path / "agents/normal/cdrl/checkpoint", checkpoint.with_suffix("")
+    )
     whole = pl.read_parquet(trained_run.path / "training_metrics.parquet")
     assert pl.read_parquet(run.path / "training_metrics.parquet").equals(whole)
     assert set(whole["controller"]) == {"cdrl"} and set(whole["style"]) == {"normal"}
 
 
 def test_agents_trained_side_by_side_equal_those_trained_in_turn(tmp_path):
-    sac = SACConfig(actor_hidden=(16, 32, 16), critic_hidden=(16, 16), random_episodes=4, batch_size=32)
-    cfg = AgentTrainingConfig(episodes=16, n_envs=4, eval_every=8, checkpoint_every=8, ego_drl_styles=("normal",))
+    sac = SACConfig(
+        actor_hidden=(16, 32, 16), critic_hidden=(16, 16), random_episodes=4, batch_size=32
+    )
+    cfg = AgentTrainingConfig(
+        episodes=16, n_envs=4, eval_every=8, checkpoint_every=8, ego_drl_styles=("normal",)
+    )
     runs = {workers: tiny_run(tmp_path / f"workers{workers}") for workers in (1, 2)}
     for workers, run in runs.items():
         done = []
-        train_agents(run, ["normal"], sac, TINY_ENV, dataclasses.replace(cfg, workers=workers), progress=False,
-                     on_done=lambda style, controller, metrics, done=done: done.append(controller))
+        train_agents(
+            run,
+            ["normal"],
+            sac,
+            TINY_ENV,
+            dataclasses.replace(cfg, workers=workers),
+            progress=False,
+            on_done=lambda style, controller, metrics, done=done: done.append(controller),
+        )
         assert sorted(done) == ["cdrl", "ego_drl"]
     for controller in ("cdrl", "ego_drl"):
-        assert_same_agent(*(run.path / "agents" / "normal" / controller / "checkpoint" for run in runs.values()))
-    tables = [pl.read_parquet(run.path / "training_metrics.parquet").sort("controller", "kind", "episode")
-              for run in runs.values()]
+        assert_same_agent(
+            *(run.path / "agents" / "normal" / controller / "checkpoint" for run in runs.values())
+        )
+    tables = [
+        pl.read_parquet(run.path / "training_metrics.parquet").sort("controller", "kind", "episode")
+        for run in runs.values()
+    ]
     assert tables[0].equals(tables[1])
 
 
 def test_evaluate_agents_writes_eval_and_rollout_rows(trained_run):
     table = evaluate_agents(trained_run)
     assert table.height == 2 and set(table["controller"]) == {"cdrl"}  # one row per test trace
-    assert table["trace_id"].to_list() == ["toy:7", "toy:8"] and table["n_steps"].to_list() == [25, 20]
+    assert table["trace_id"].to_list() == ["toy:7", "toy:8"] and table["n_steps"].to_list() == [
+        25,
+        20,
+    ]
     assert ((table["violation_share"] >= 0) & (table["violation_share"] <= 1)).all()
     assert table["min_headway"].is_finite().all() and (table["rmse_to_regressor"] >= 0).all()
     rollouts = trained_run.read("rollouts")
@@ -172,15 +266,30 @@ def test_evaluate_agents_writes_eval_and_rollout_rows(trained_run):
 def test_unknown_ego_drl_style_is_one_line_error(tmp_path):
     run = tiny_run(tmp_path / "bad")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, "-m", "aa_viz.cli", "train-agents", str(run.path), "--ego-drl-styles",
-                           "reckless"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "aa_viz.cli",
+            "train-agents",
+            str(run.path),
+            "--ego-drl-styles",
+            "reckless",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 2 and "reckless" in done.stderr and "Traceback" not in done.stderr
 
 
 def test_style_traces_fall_back_to_the_largest_shares(tmp_path):
     run = tiny_run(tmp_path / "styles")
     styles = run.read("trace_styles").with_columns(
-        share_aggressive=pl.Series([0.1, 0.4, 0.2, 0.3, 0.0, 0.2, 0.1, 0.05, 0.3]))
+        share_aggressive=pl.Series([0.1, 0.4, 0.2, 0.3, 0.0, 0.2, 0.1, 0.05, 0.3])
+    )
     run.write_table("trace_styles", styles)
     normal = style_trace_ids(run, "normal")
     assert [len(normal[s]) for s in ("train", "val", "test")] == [5, 2, 2]

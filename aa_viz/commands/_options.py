@@ -21,7 +21,9 @@ def _parse_tuple(text: str, default: tuple) -> tuple:
     try:
         return tuple(kind(part.strip()) for part in text.split(",") if part.strip())
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated {kind.__name__}") from err
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected comma-separated {kind.__name__}"
+        ) from err
 
 
 def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
@@ -43,11 +45,15 @@ def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str =
         elif default is not None:
             kwargs["type"] = type(default)
         else:  # an optional field (`float | None`): parse as its non-None type
-            kwargs["type"] = next((t for t in typing.get_args(hints.get(f.name)) if t in (int, float)), str)
+            kwargs["type"] = next(
+                (t for t in typing.get_args(hints.get(f.name)) if t in (int, float)), str
+            )
         group.add_argument(flag, **kwargs)
 
 
-def config_from_args(cls: type, args: argparse.Namespace, prefix: str = "", base: Any = None) -> Any:
+def config_from_args(
+    cls: type, args: argparse.Namespace, prefix: str = "", base: Any = None
+) -> Any:
     """Build `cls` from `base` (or its defaults) with every option the user set."""
     changes = {}
     for f in dataclasses.fields(cls):
@@ -57,4 +63,6 @@ def config_from_args(cls: type, args: argparse.Namespace, prefix: str = "", base
     try:
         return dataclasses.replace(base, **changes) if base is not None else cls(**changes)
     except (TypeError, ValueError) as err:
-        raise OptionError(f"options of {cls.__name__}", str(err), "see --help for each field") from err
+        raise OptionError(
+            f"options of {cls.__name__}", str(err), "see --help for each field"
+        ) from err

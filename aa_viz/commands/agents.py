@@ -8,10 +8,11 @@ import functools
 
 import polars as pl
 
-from aa_viz.agents.train import train_agents
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import AGENT_PROFILES, STYLES, AgentTrainingConfig, EnvConfig, SACConfig
+from aa_viz.control.pool import train_agents
 from aa_viz.runs import Run
+from aa_viz.sinks.training_recording import training_recorder
 
 
 def final_line(metrics: pl.DataFrame, style: str, controller: str) -> str:
@@ -19,9 +20,11 @@ def final_line(metrics: pl.DataFrame, style: str, controller: str) -> str:
     if evals.is_empty():
         return f"{controller:8} {style:13} no evaluation"
     last = evals.row(-1, named=True)
-    return (f"{controller:8} {style:13} episodes {last['episode']:5d}  eval return {last['return']:8.2f}  "
-            f"violation rate {last['violation_rate']:.3f}  lambda {last['lambda']:.3f}  "
-            f"RMSE to regressor {last['rmse_to_regressor']:.3f} m/s^2")
+    return (
+        f"{controller:8} {style:13} episodes {last['episode']:5d}  eval return {last['return']:8.2f}  "
+        f"violation rate {last['violation_rate']:.3f}  lambda {last['lambda']:.3f}  "
+        f"RMSE to regressor {last['rmse_to_regressor']:.3f} m/s^2"
+    )
 
 
 def run_train_agents(args: argparse.Namespace) -> int:
@@ -33,32 +36,62 @@ def run_train_agents(args: argparse.Namespace) -> int:
 
     recorder_for = None
     if args.record or args.connect:
-        from aa_viz.recording import training_recorder
-
-        recorder_for = functools.partial(training_recorder, run, record=args.record, connect=args.connect)
-    train_agents(run, args.style or list(STYLES), sac_cfg, env_cfg, train_cfg, profile=args.profile,
-                 resume=args.resume, progress=not args.quiet, recorder_for=recorder_for,
-                 on_done=lambda style, controller, metrics: print(final_line(metrics, style, controller), flush=True))
-    print(f"wrote {run.table_path('training_metrics')} and {run.path / 'agents'}/<style>/<controller>/")
+        recorder_for = functools.partial(
+            training_recorder, run, record=args.record, connect=args.connect
+        )
+    train_agents(
+        run,
+        args.style or list(STYLES),
+        sac_cfg,
+        env_cfg,
+        train_cfg,
+        profile=args.profile,
+        resume=args.resume,
+        progress=not args.quiet,
+        recorder_for=recorder_for,
+        on_done=lambda style, controller, metrics: print(
+            final_line(metrics, style, controller), flush=True
+        ),
+    )
+    print(
+        f"wrote {run.table_path('training_metrics')} and {run.path / 'agents'}/<style>/<controller>/"
+    )
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "train-agents", help="train SAC-Lagrangian agents per style and the Ego_DRL baseline (Sec. III-C)",
+        "train-agents",
+        help="train SAC-Lagrangian agents per style and the Ego_DRL baseline (Sec. III-C)",
         description="Train one C-DRL (SAC-Lagrangian) agent per style on the style's train traces of RUN, "
         "evaluating on its val traces every eval_every episodes and keeping the best model; Ego_DRL "
         "(lambda = 0) for the styles in --ego-drl-styles. Needs following, splits, trace_styles and "
         "models/dnn_<style>.safetensors (aa-viz ingest, classify, train-regressors).",
     )
-    parser.add_argument("run", metavar="RUN", help="run folder (from aa-viz ingest, classify, train-regressors)")
-    parser.add_argument("--style", action="append", choices=STYLES,
-                        help="train only this style (repeatable; default: all three)")
-    parser.add_argument("--profile", choices=sorted(AGENT_PROFILES), default="quick",
-                        help="preset of the settings below: quick (minutes, the demo) or paper (Table III as is)")
-    parser.add_argument("--resume", action="store_true", help="continue each agent from its last checkpoint")
-    parser.add_argument("--record", action="store_true", help="write RUN/recordings/training_<style>.rrd (Rerun)")
-    parser.add_argument("--connect", metavar="URL", help="stream training curves live to a Rerun viewer at URL")
+    parser.add_argument(
+        "run", metavar="RUN", help="run folder (from aa-viz ingest, classify, train-regressors)"
+    )
+    parser.add_argument(
+        "--style",
+        action="append",
+        choices=STYLES,
+        help="train only this style (repeatable; default: all three)",
+    )
+    parser.add_argument(
+        "--profile",
+        choices=sorted(AGENT_PROFILES),
+        default="quick",
+        help="preset of the settings below: quick (minutes, the demo) or paper (Table III as is)",
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue each agent from its last checkpoint"
+    )
+    parser.add_argument(
+        "--record", action="store_true", help="write RUN/recordings/training_<style>.rrd (Rerun)"
+    )
+    parser.add_argument(
+        "--connect", metavar="URL", help="stream training curves live to a Rerun viewer at URL"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_config_options(parser, SACConfig)
     add_config_options(parser, EnvConfig)

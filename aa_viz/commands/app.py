@@ -4,29 +4,18 @@
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import sys
 from pathlib import Path
 
-from aa_viz import explore
+import apps
 from aa_viz.errors import OptionError
+from aa_viz.sinks import explorer
 
 
 def explorer_script() -> Path:
-    """apps/explorer.py of the installed `apps` package, beside apps/serve.py that serves it (found,
-    not imported: aa_viz never imports apps)."""
-    spec = importlib.util.find_spec("apps")
-    folders = list(spec.submodule_search_locations or []) if spec else []
-    for folder in folders:
-        script = Path(folder) / "explorer.py"
-        if script.is_file() and script.with_name("serve.py").is_file():
-            return script
-    raise OptionError(
-        "package 'apps'",
-        "apps/explorer.py or apps/serve.py is not installed",
-        "reinstall aa-viz from its checkout: pip install -e .",
-    )
+    """apps/explorer.py of the installed `apps` package, beside apps/serve.py that serves it."""
+    return Path(apps.__file__).with_name("explorer.py")
 
 
 def streamlit_command(run: str | None, port: int, host: str) -> list[str]:
@@ -53,7 +42,7 @@ def run_app(args: argparse.Namespace) -> int:
             f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535"
         )
     if args.run:
-        explore.open_run(args.run)
+        explorer.open_run(args.run)
     print(
         f"aa-viz app: http://{args.host}:{args.port}  (Ctrl+C stops it)",
         file=sys.stderr,

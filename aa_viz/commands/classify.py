@@ -11,19 +11,26 @@ from aa_viz import paper
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import StylesConfig, TraceLabelConfig
 from aa_viz.runs import Run
-from aa_viz.styles import StyleStats, classify_run
+from aa_viz.styles.run_classification import classify_run
+from aa_viz.styles.statistics import StyleStats
 
 
 def _paper_figures(style: str) -> str:
     """The paper's figures for `style` (Sec. IV-B): tags, acceleration mode, shares, headway mode."""
     shares = [
         f"{paper.SHARE_BRAKING[style]:.0%} braking" if style in paper.SHARE_BRAKING else "",
-        f"{paper.SHARE_ACCELERATING[style]:.0%} accelerating" if style in paper.SHARE_ACCELERATING else "",
+        f"{paper.SHARE_ACCELERATING[style]:.0%} accelerating"
+        if style in paper.SHARE_ACCELERATING
+        else "",
     ]
-    return ", ".join([
-        f"{paper.TAG_COUNTS[style] / 1e6:.3g}M", f"{paper.ACCEL_MODE[style]:+.1f}",
-        *[s for s in shares if s], paper.HEADWAY_MODE_TEXT[style],
-    ])
+    return ", ".join(
+        [
+            f"{paper.TAG_COUNTS[style] / 1e6:.3g}M",
+            f"{paper.ACCEL_MODE[style]:+.1f}",
+            *[s for s in shares if s],
+            paper.HEADWAY_MODE_TEXT[style],
+        ]
+    )
 
 
 def _pct(value: float | None) -> str:
@@ -70,11 +77,14 @@ def run_classify(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "classify", help="tag each action with driving styles and label the traces (Sec. III-A)",
+        "classify",
+        help="tag each action with driving styles and label the traces (Sec. III-A)",
         description="Run the rule-based style classifier on RUN/following.parquet; write tags.parquet, "
         "trace_styles.parquet and style_summary.parquet and print the statistics of Sec. IV-B.",
     )
-    parser.add_argument("run", metavar="RUN", help="run folder with following.parquet (from aa-viz ingest)")
+    parser.add_argument(
+        "run", metavar="RUN", help="run folder with following.parquet (from aa-viz ingest)"
+    )
     add_config_options(parser, StylesConfig, prefix="styles")
     add_config_options(parser, TraceLabelConfig, prefix="label")
     parser.set_defaults(func=run_classify)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.pipeline import PipelineConfig, PipelineResult, run_pipeline
+from gallery.build_report import build
 
 DEFAULT_OUT = Path("runs") / "demo"
 
@@ -18,7 +19,10 @@ def artefacts(result: PipelineResult) -> list[tuple[str, str]]:
     rows = [
         (f"{run}/*.parquet", f"aa-viz info {run}  (tables; or polars.read_parquet)"),
         (f"{run}/models/", "DNN regressors (safetensors + JSON), IDM-MAE and Gipps (JSON)"),
-        (f"{run}/agents/", "C-DRL and Ego_DRL checkpoints; resume with aa-viz train-agents RUN --resume"),
+        (
+            f"{run}/agents/",
+            "C-DRL and Ego_DRL checkpoints; resume with aa-viz train-agents RUN --resume",
+        ),
         ("style explorer", f"aa-viz app {run}"),
         ("3D replay", f"aa-viz replay {run}"),
     ]
@@ -41,8 +45,6 @@ def format_summary(result: PipelineResult) -> str:
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    from gallery.report import build  # aa_viz never imports gallery at module level (DESIGN.md)
-
     cfg = config_from_args(PipelineConfig, args)
     result = run_pipeline(args.out, cfg, report=build, resume=args.resume, progress=not args.quiet)
     print(format_summary(result))
@@ -51,14 +53,20 @@ def run_demo(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "demo", help="run the whole pipeline end to end (ingest ... report) into one run folder",
+        "demo",
+        help="run the whole pipeline end to end (ingest ... report) into one run folder",
         description="Ingest, classify, fit IDM-MAE/Gipps, train the regressors and the agents, evaluate, "
         "record .rrd files and build report.html into --out; print every artefact and how to open it. "
         "An earlier demo's folder is replaced unless --resume.",
     )
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"run folder [default: {DEFAULT_OUT}]")
-    parser.add_argument("--resume", action="store_true",
-                        help="keep the steps an interrupted demo finished in --out; agents continue from checkpoints")
+    parser.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help=f"run folder [default: {DEFAULT_OUT}]"
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the steps an interrupted demo finished in --out; agents continue from checkpoints",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines or bars")
     add_config_options(parser, PipelineConfig)
     parser.set_defaults(func=run_demo)

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import FollowingConfig
-from aa_viz.ingest import SOURCES, SourceOptions, counts_table, ingest
+from aa_viz.data.ingest import SOURCES, SourceOptions, counts_table, ingest, markdown_table
+from aa_viz.runs import Run
 
 # (option prefix, adapter module, config class) of the sources that take settings.
 SOURCE_CONFIGS = (
@@ -36,46 +37,82 @@ def _recordings(text: str) -> tuple[str, ...]:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "ingest", help="read a dataset and extract car-following traces into a run folder",
+        "ingest",
+        help="read a dataset and extract car-following traces into a run folder",
         description="Read highD, OpenACC, generic pair files, synthetic highD or the bundled "
         "sample; write following.parquet (+ tracks.parquet) and manifest.json into --out, and "
         "print how many vehicles, traces and rows each filter removed.",
     )
-    p.add_argument("--source", choices=SOURCES, default="sample",
-                   help="dataset kind [default: sample, the bundled OpenACC excerpt]")
+    p.add_argument(
+        "--source",
+        choices=SOURCES,
+        default="sample",
+        help="dataset kind [default: sample, the bundled OpenACC excerpt]",
+    )
     p.add_argument("--path", type=Path, help="file or folder to read (highd: the data/ folder)")
     p.add_argument("--out", type=Path, help="run folder to write [default: runs/ingest-<time>]")
-    p.add_argument("--recordings", type=_recordings,
-                   help="highD/synthetic recording ids, comma-separated (e.g. 01,02) [default: all]")
+    p.add_argument(
+        "--recordings",
+        type=_recordings,
+        help="highD/synthetic recording ids, comma-separated (e.g. 01,02) [default: all]",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_config_options(p, FollowingConfig)
     for prefix, cls in _source_classes():
         add_config_options(p, cls, prefix=prefix)
     p.set_defaults(func=run_ingest)
 
-    info = subparsers.add_parser("info", help="print a run folder's summary",
-                                 description="Manifest steps, per-filter counts and table sizes.")
+    info = subparsers.add_parser(
+        "info",
+        help="print a run folder's summary",
+        description="Manifest steps, per-filter counts and table sizes.",
+    )
     info.add_argument("run", type=Path, help="run folder (e.g. runs/NAME)")
     info.set_defaults(func=run_info)
 
 
 def run_ingest(args: argparse.Namespace) -> int:
-    configs = {prefix: config_from_args(cls, args, prefix=prefix)
-               for prefix, cls in _source_classes() if prefix == args.source}
+    configs = {
+        prefix: config_from_args(cls, args, prefix=prefix)
+        for prefix, cls in _source_classes()
+        if prefix == args.source
+    }
     options = SourceOptions(recordings=args.recordings, **configs)
-    run = ingest(args.source, args.path, args.out, config_from_args(FollowingConfig, args),
-                 options, progress=not args.no_progress)
+    run = ingest(
+        args.source,
+        args.path,
+        args.out,
+        config_from_args(FollowingConfig, args),
+        options,
+        progress=not args.no_progress,
+    )
     step = run.last_step("ingest") or {}
     print(counts_table(step.get("counts") or []))
     summary = step.get("summary", {})
-    print(f"wrote {run.path / 'following.parquet'}: {summary.get('rows')} rows, "
-          f"{summary.get('traces')} traces of {summary.get('followers')} followers")
+    print(
+        f"wrote {run.path / 'following.parquet'}: {summary.get('rows')} rows, "
+        f"{summary.get('traces')} traces of {summary.get('followers')} followers"
+    )
     return 0
 
 
 def run_info(args: argparse.Namespace) -> int:
-    from aa_viz.run_info import describe
-    from aa_viz.runs import Run
-
     print(describe(Run.open(args.run)))
     return 0
+
+
+def describe(run: Run) -> str:
+    """Created time, each manifest step (command, time, source, counts) and the tables' sizes."""
+    manifest = run.manifest()
+    lines = [f"run {run.path}", f"created {manifest.get('created', '?')}"]
+    for step in manifest.get("steps", []):
+        source = f" source={step['source']}" if "source" in step else ""
+        lines.append(
+            f"- {step.get('command')} at {step.get('time')}{source}"
+            f" ({len(step.get('inputs') or {})} input files hashed)"
+        )
+        if step.get("command") == "ingest" and step.get("counts"):
+            lines.append(counts_table(step["counts"]))
+    lines.append("tables:")
+    lines.append(markdown_table(run.table_sizes()))
+    return "\n".join(lines)

@@ -9,10 +9,10 @@ import polars as pl
 
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import STYLES, CalibrationConfig, RegressorConfig, regressor_preset
+from aa_viz.control.agent_evaluation import evaluate_run
+from aa_viz.control.agent_evaluation import summary as agents_summary
 from aa_viz.errors import OptionError
-from aa_viz.evaluate_agents import evaluate_run
-from aa_viz.evaluate_agents import summary as agents_summary
-from aa_viz.predictors import FIT_FILES, fit_baselines, train_regressors
+from aa_viz.predictors.style_predictors import FIT_FILES, fit_baselines, train_regressors
 from aa_viz.runs import Run
 
 
@@ -25,82 +25,135 @@ def run_fit(args: argparse.Namespace) -> int:
     kinds = _styles(args.models)
     bad = [k for k in kinds if k not in FIT_FILES]
     if bad:
-        raise OptionError(f"--models {args.models}", f"{bad[0]!r} cannot be fitted", f"use any of: {', '.join(FIT_FILES)}")
+        raise OptionError(
+            f"--models {args.models}",
+            f"{bad[0]!r} cannot be fitted",
+            f"use any of: {', '.join(FIT_FILES)}",
+        )
     cfg = config_from_args(CalibrationConfig, args, prefix="fit")
     fits = fit_baselines(run, kinds, _styles(args.styles), cfg, progress=not args.quiet)
     for (kind, style), cal in fits.items():
         unit = "m/s^2 MAE" if cal.objective == "open_loop" else "m gap RMSE"
-        print(f"{FIT_FILES[kind]:<8}{style:<13}loss {cal.loss:.4f} {unit} on {cal.n:,} ({cal.seconds:.1f} s): {cal.params}")
+        print(
+            f"{FIT_FILES[kind]:<8}{style:<13}loss {cal.loss:.4f} {unit} on {cal.n:,} ({cal.seconds:.1f} s): {cal.params}"
+        )
     return 0
 
 
 def run_train(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
     configs = {
-        style: config_from_args(RegressorConfig, args, prefix="dnn", base=regressor_preset(style, args.profile))
+        style: config_from_args(
+            RegressorConfig, args, prefix="dnn", base=regressor_preset(style, args.profile)
+        )
         for style in _styles(args.styles)
     }
     trained = train_regressors(run, configs, args.profile, progress=not args.quiet)
     for style, (model, _) in trained.items():
         m = model.meta
-        print(f"dnn {style:<13}epochs {m['epochs']:>3}  val MAE {m['val_mae']:.4f}  test MAE {m['test_mae']:.4f} m/s^2"
-              f"  (split by {model.cfg.split_by}; rows {m['rows']})")
+        print(
+            f"dnn {style:<13}epochs {m['epochs']:>3}  val MAE {m['val_mae']:.4f}  test MAE {m['test_mae']:.4f} m/s^2"
+            f"  (split by {model.cfg.split_by}; rows {m['rows']})"
+        )
     return 0
 
 
 def format_tables(tables: dict[str, pl.DataFrame]) -> str:
     """The open-loop table beside the paper's Table II, the closed-loop summary, the cross-style matrix."""
-    cross = tables["eval_cross_style"].pivot("trace_style", index="regressor_style", values="spacing_rmse")
-    with pl.Config(tbl_rows=-1, tbl_cols=-1, tbl_width_chars=200, float_precision=4, tbl_hide_dataframe_shape=True):
-        return "\n".join([
-            "Open loop on test rows (Table II; paper_mae = the paper's MAE), m/s^2:",
-            str(tables["eval_open_loop"].select("style", "model", "n_rows", "mae", "paper_mae", "share_under_0_21", "p80_error")),
-            "Closed loop on test traces (Eq. 12; errors against the recorded drive):",
-            str(tables["eval_closed_loop_summary"]),
-            "Cross-style: spacing RMSE [m] of each style's DNN (rows) on each style's test traces (columns):",
-            str(cross),
-        ])
+    cross = tables["eval_cross_style"].pivot(
+        "trace_style", index="regressor_style", values="spacing_rmse"
+    )
+    with pl.Config(
+        tbl_rows=-1,
+        tbl_cols=-1,
+        tbl_width_chars=200,
+        float_precision=4,
+        tbl_hide_dataframe_shape=True,
+    ):
+        return "\n".join(
+            [
+                "Open loop on test rows (Table II; paper_mae = the paper's MAE), m/s^2:",
+                str(
+                    tables["eval_open_loop"].select(
+                        "style",
+                        "model",
+                        "n_rows",
+                        "mae",
+                        "paper_mae",
+                        "share_under_0_21",
+                        "p80_error",
+                    )
+                ),
+                "Closed loop on test traces (Eq. 12; errors against the recorded drive):",
+                str(tables["eval_closed_loop_summary"]),
+                "Cross-style: spacing RMSE [m] of each style's DNN (rows) on each style's test traces (columns):",
+                str(cross),
+            ]
+        )
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
     tables = evaluate_run(Run.open(args.run), _styles(args.styles), progress=not args.quiet)
     print(format_tables(tables))
     if "eval_agents" in tables:
-        with pl.Config(tbl_rows=-1, tbl_cols=-1, tbl_width_chars=200, float_precision=4, tbl_hide_dataframe_shape=True):
+        with pl.Config(
+            tbl_rows=-1,
+            tbl_cols=-1,
+            tbl_width_chars=200,
+            float_precision=4,
+            tbl_hide_dataframe_shape=True,
+        ):
             print("Agents on test traces (paper_rmse = the paper's RMSE to the regressor), m/s^2:")
             print(agents_summary(tables["eval_agents"]))
     return 0
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run", metavar="RUN", help="run folder with tags.parquet and trace_styles.parquet (aa-viz classify)")
-    parser.add_argument("--styles", default=",".join(STYLES), help=f"comma-separated styles [default: {','.join(STYLES)}]")
+    parser.add_argument(
+        "run",
+        metavar="RUN",
+        help="run folder with tags.parquet and trace_styles.parquet (aa-viz classify)",
+    )
+    parser.add_argument(
+        "--styles",
+        default=",".join(STYLES),
+        help=f"comma-separated styles [default: {','.join(STYLES)}]",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     fit = subparsers.add_parser(
-        "fit", help="calibrate IDM-MAE and Gipps per style (open-loop MAE or closed-loop spacing)",
+        "fit",
+        help="calibrate IDM-MAE and Gipps per style (open-loop MAE or closed-loop spacing)",
         description="Fit IDM (v0, T, s0, a, b) and Gipps per style on the training split; write models/idm_mae_<style>.json "
         "and models/gipps_<style>.json.",
     )
     _common(fit)
-    fit.add_argument("--models", default="idm,gipps", help="comma-separated: idm, gipps [default: idm,gipps]")
+    fit.add_argument(
+        "--models", default="idm,gipps", help="comma-separated: idm, gipps [default: idm,gipps]"
+    )
     add_config_options(fit, CalibrationConfig, prefix="fit")
     fit.set_defaults(func=run_fit)
 
     train = subparsers.add_parser(
-        "train-regressors", help="train the per-style DNN acceleration regressors (Table I)",
+        "train-regressors",
+        help="train the per-style DNN acceleration regressors (Table I)",
         description="Train models/dnn_<style> (safetensors + JSON) on each style's tagged rows; write splits.parquet.",
     )
     _common(train)
-    train.add_argument("--profile", choices=["quick", "paper"], default="paper",
-                       help="paper: Table I as is; quick: few epochs and a row cap (the sample in < 2 min) [default: paper]")
+    train.add_argument(
+        "--profile",
+        choices=["quick", "paper"],
+        default="paper",
+        help="paper: Table I as is; quick: few epochs and a row cap (the sample in < 2 min) [default: paper]",
+    )
     add_config_options(train, RegressorConfig, prefix="dnn")
     train.set_defaults(func=run_train)
 
     ev = subparsers.add_parser(
-        "evaluate", help="compare DNN, IDM, IDM-MAE and Gipps open and closed loop (Table II)",
+        "evaluate",
+        help="compare DNN, IDM, IDM-MAE and Gipps open and closed loop (Table II)",
         description="Write eval_open_loop, eval_closed_loop(_summary), eval_cross_style and rollouts to RUN and print them.",
     )
     _common(ev)

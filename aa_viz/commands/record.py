@@ -10,17 +10,26 @@ from pathlib import Path
 
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.errors import OptionError
-from aa_viz.recording import RecordingConfig, choose_traces, record_run, record_scene, trace_lengths
 from aa_viz.runs import Run, default_run_name
-from aa_viz.scene import Scene, SceneConfig, scene_from_rollouts, scene_from_tracks
+from aa_viz.sinks.rollout_recording import RecordingConfig, choose_traces
+from aa_viz.sinks.run_recording import record_run, trace_lengths
+from aa_viz.sinks.scene import Scene, SceneConfig, scene_from_rollouts, scene_from_tracks
+from aa_viz.sinks.scene_recording import record_scene
 from data_adapters import highd
 
 
 def run_record(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
-    out, traces = record_run(run, args.traces, Path(args.out) if args.out else None,
-                             config_from_args(RecordingConfig, args), config_from_args(SceneConfig, args, prefix="scene"))
-    print(f"aa-viz record: {len(traces)} traces -> {out}  (open with: rerun {out})", file=sys.stderr)
+    out, traces = record_run(
+        run,
+        args.traces,
+        Path(args.out) if args.out else None,
+        config_from_args(RecordingConfig, args),
+        config_from_args(SceneConfig, args, prefix="scene"),
+    )
+    print(
+        f"aa-viz record: {len(traces)} traces -> {out}  (open with: rerun {out})", file=sys.stderr
+    )
     return 0
 
 
@@ -29,17 +38,31 @@ def dataset_scene(args: argparse.Namespace) -> tuple[Scene, Run]:
     config = config_from_args(SceneConfig, args, prefix="scene")
     if args.source:
         if not args.path:
-            raise OptionError("option --path", "is missing", "give the highD data folder with --path DIR")
+            raise OptionError(
+                "option --path", "is missing", "give the highD data folder with --path DIR"
+            )
         tracks = highd.read_tracks(args.path, recordings=[args.recording])
         run = Run.create(args.run or Path("runs") / default_run_name("record-scene"))
-        return scene_from_tracks(tracks, None, args.recording, args.start, args.duration, config,
-                                 highd.ATTRIBUTION), run
+        return scene_from_tracks(
+            tracks, None, args.recording, args.start, args.duration, config, highd.ATTRIBUTION
+        ), run
     if not args.run:
-        raise OptionError("RUN", "is missing", "give a run folder with tracks.parquet, or --source highd --path DIR")
+        raise OptionError(
+            "RUN",
+            "is missing",
+            "give a run folder with tracks.parquet, or --source highd --path DIR",
+        )
     run = Run.open(args.run)
     tags = run.scan("tags") if run.has("tags") else None
-    return scene_from_tracks(run.scan("tracks", "aa-viz record-scene"), tags, args.recording, args.start,
-                             args.duration, config, run.attribution()), run
+    return scene_from_tracks(
+        run.scan("tracks", "aa-viz record-scene"),
+        tags,
+        args.recording,
+        args.start,
+        args.duration,
+        config,
+        run.attribution(),
+    ), run
 
 
 def run_record_scene(args: argparse.Namespace) -> int:
@@ -47,61 +70,112 @@ def run_record_scene(args: argparse.Namespace) -> int:
     name = f"scene-{args.recording}-{args.start:g}s-{args.duration:g}s.rrd"
     out = Path(args.out) if args.out else run.subdir("recordings") / name
     record_scene(scene, out, key=str(Path(args.path or run.path).resolve()))
-    window = {"recording": args.recording, "start": args.start, "duration": args.duration,
-              "source": args.source, "path": args.path}
-    run.record_step("record-scene", config=window, outputs=[str(out)], counts={"boxes": scene.boxes.height})
+    window = {
+        "recording": args.recording,
+        "start": args.start,
+        "duration": args.duration,
+        "source": args.source,
+        "path": args.path,
+    }
+    run.record_step(
+        "record-scene", config=window, outputs=[str(out)], counts={"boxes": scene.boxes.height}
+    )
     print(f"aa-viz record-scene: {scene.title} -> {out}  (open with: rerun {out})", file=sys.stderr)
     return 0
 
 
 def run_replay(args: argparse.Namespace) -> int:
     if not 1 <= args.port <= 65535:
-        raise OptionError(f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535")
+        raise OptionError(
+            f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535"
+        )
     if args.recording is not None:
         scene, run = dataset_scene(args)
     elif args.run:
         run = Run.open(args.run)
         rollouts = run.read("rollouts", "aa-viz replay")
         trace = choose_traces(rollouts, [args.trace] if args.trace else None, 1)[0]
-        scene = scene_from_rollouts(rollouts, trace_lengths(run, "aa-viz replay"), trace,
-                                    config_from_args(SceneConfig, args, prefix="scene"))
+        scene = scene_from_rollouts(
+            rollouts,
+            trace_lengths(run, "aa-viz replay"),
+            trace,
+            config_from_args(SceneConfig, args, prefix="scene"),
+        )
     else:
-        raise OptionError("RUN", "is missing", "give a run folder (rollouts), or --recording for a dataset window")
+        raise OptionError(
+            "RUN", "is missing", "give a run folder (rollouts), or --recording for a dataset window"
+        )
     folder = scene.save(run.subdir("replay"))
-    print(f"aa-viz replay: {scene.title} on http://127.0.0.1:{args.port}  (Ctrl+C stops it)", file=sys.stderr)
-    return subprocess.call([sys.executable, "-m", "apps.replay", str(folder), "--port", str(args.port)])
+    print(
+        f"aa-viz replay: {scene.title} on http://127.0.0.1:{args.port}  (Ctrl+C stops it)",
+        file=sys.stderr,
+    )
+    return subprocess.call(
+        [sys.executable, "-m", "apps.replay", str(folder), "--port", str(args.port)]
+    )
 
 
 def _window_options(parser: argparse.ArgumentParser, required: bool) -> None:
-    parser.add_argument("--recording", required=required, default=None, help="recording id, e.g. 01")
+    parser.add_argument(
+        "--recording", required=required, default=None, help="recording id, e.g. 01"
+    )
     parser.add_argument("--start", type=float, default=0.0, help="[s] window start [default: 0]")
-    parser.add_argument("--duration", type=float, default=20.0, help="[s] window length [default: 20]")
-    parser.add_argument("--source", choices=["highd"], default=None, help="read tracks from raw data instead of RUN")
+    parser.add_argument(
+        "--duration", type=float, default=20.0, help="[s] window length [default: 20]"
+    )
+    parser.add_argument(
+        "--source", choices=["highd"], default=None, help="read tracks from raw data instead of RUN"
+    )
     parser.add_argument("--path", default=None, help="raw data folder for --source")
     add_config_options(parser, SceneConfig, prefix="scene")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    rec = subparsers.add_parser("record", help="write a Rerun recording of every controller's rollouts",
-                                description="One .rrd with each chosen trace's rollouts (open with `rerun FILE`).")
-    rec.add_argument("run", metavar="RUN", help="run folder with rollouts.parquet and following.parquet")
-    rec.add_argument("--traces", nargs="+", default=None, metavar="ID", help="trace ids [default: a few per style]")
-    rec.add_argument("--out", default=None, help="output .rrd [default: RUN/recordings/rollouts.rrd]")
+    rec = subparsers.add_parser(
+        "record",
+        help="write a Rerun recording of every controller's rollouts",
+        description="One .rrd with each chosen trace's rollouts (open with `rerun FILE`).",
+    )
+    rec.add_argument(
+        "run", metavar="RUN", help="run folder with rollouts.parquet and following.parquet"
+    )
+    rec.add_argument(
+        "--traces",
+        nargs="+",
+        default=None,
+        metavar="ID",
+        help="trace ids [default: a few per style]",
+    )
+    rec.add_argument(
+        "--out", default=None, help="output .rrd [default: RUN/recordings/rollouts.rrd]"
+    )
     add_config_options(rec, RecordingConfig)
     add_config_options(rec, SceneConfig, prefix="scene")
     rec.set_defaults(func=run_record)
 
-    scene = subparsers.add_parser("record-scene", help="write a Rerun recording of a dataset window",
-                                  description="All vehicles of a window as boxes on their lanes, by style tag.")
-    scene.add_argument("run", nargs="?", default=None, metavar="RUN", help="run folder with tracks.parquet")
-    scene.add_argument("--out", default=None, help="output .rrd [default: RUN/recordings/scene-....rrd]")
+    scene = subparsers.add_parser(
+        "record-scene",
+        help="write a Rerun recording of a dataset window",
+        description="All vehicles of a window as boxes on their lanes, by style tag.",
+    )
+    scene.add_argument(
+        "run", nargs="?", default=None, metavar="RUN", help="run folder with tracks.parquet"
+    )
+    scene.add_argument(
+        "--out", default=None, help="output .rrd [default: RUN/recordings/scene-....rrd]"
+    )
     _window_options(scene, required=True)
     scene.set_defaults(func=run_record_scene)
 
-    replay = subparsers.add_parser("replay", help="3D replay of a rollout or a dataset window in the browser (viser)",
-                                   description="Serve a viser 3D replay on 127.0.0.1.")
+    replay = subparsers.add_parser(
+        "replay",
+        help="3D replay of a rollout or a dataset window in the browser (viser)",
+        description="Serve a viser 3D replay on 127.0.0.1.",
+    )
     replay.add_argument("run", nargs="?", default=None, metavar="RUN", help="run folder")
-    replay.add_argument("--trace", default=None, help="trace id of rollouts.parquet [default: the first]")
+    replay.add_argument(
+        "--trace", default=None, help="trace id of rollouts.parquet [default: the first]"
+    )
     replay.add_argument("--port", type=int, default=8080, help="TCP port [default: 8080]")
     _window_options(replay, required=False)
     replay.set_defaults(func=run_replay)

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import streamlit as st
 
-from aa_viz import explore
 from aa_viz.config import STYLES
-from aa_viz.explore import ExplorerConfig, TagFilter
+from aa_viz.sinks import explorer
+from aa_viz.sinks.explorer import ExplorerConfig, TagFilter
 from apps import cached, svg_charts
 
 CFG = ExplorerConfig()
@@ -59,11 +59,17 @@ left, right = st.columns(2)
 with left:
     st.subheader("Acceleration")
     accel_modes = {style: row["accel_mode"] for style, row in modes.items()}
-    st.markdown(svg_charts.pdf_svg(shown.stats.accel_pdf, accel_modes, "acceleration [m/s²]"), unsafe_allow_html=True)
+    st.markdown(
+        svg_charts.pdf_svg(shown.stats.accel_pdf, accel_modes, "acceleration [m/s²]"),
+        unsafe_allow_html=True,
+    )
 with right:
     st.subheader("Headway")
     headway_modes = {style: row["headway_mode"] for style, row in modes.items()}
-    st.markdown(svg_charts.pdf_svg(shown.stats.headway_pdf, headway_modes, "headway [s]"), unsafe_allow_html=True)
+    st.markdown(
+        svg_charts.pdf_svg(shown.stats.headway_pdf, headway_modes, "headway [s]"),
+        unsafe_allow_html=True,
+    )
 
 left, right = st.columns([2, 3])
 with left:
@@ -71,4 +77,4 @@ with left:
     st.markdown(svg_charts.shares_svg(summary), unsafe_allow_html=True)
 with right:
     st.subheader("Per style")
-    st.markdown(explore.summary_markdown(summary))
+    st.markdown(explorer.summary_markdown(summary))

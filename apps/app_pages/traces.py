@@ -6,7 +6,7 @@ from __future__ import annotations
 import streamlit as st
 
 from aa_viz.config import STYLES
-from aa_viz.explore import TRACE_PANELS, ExplorerConfig
+from aa_viz.sinks.explorer import TRACE_PANELS, ExplorerConfig
 from apps import cached, charts
 
 CFG = ExplorerConfig()
@@ -26,7 +26,9 @@ if found.is_empty():
 label_of = dict(zip(found.get_column("trace_id"), found.get_column("label"), strict=True))
 more = " (first matches; refine the search)" if found.height == CFG.max_trace_choices else ""
 trace_id = st.selectbox(
-    f"Trace · {found.height:,} matching{more}", list(label_of), key="t_pick",
+    f"Trace · {found.height:,} matching{more}",
+    list(label_of),
+    key="t_pick",
     format_func=lambda tid: f"{tid}  ·  {label_of[tid]}",
 )
 row = found.row(list(label_of).index(trace_id), named=True)

@@ -1,0 +1,304 @@
+"""The car-following environment of the C-DRL agents (paper Sec. III-C, Eq. 5-12): the leader replays
+a trace, the ego follows Eq. 12. One batched torch step serves N traces at once and the gymnasium env."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from aa_viz.config import EnvConfig
+from aa_viz.data.batches import TraceBatch
+from aa_viz.driving.drive import FEATURES, leader_features
+from aa_viz.driving.physics import gap, headway, motion_step
+from aa_viz.driving.rewards import RewardConfig, comfort, cost, human_similarity
+
+OBS_NAMES = ("lead_a", "headway", "ego_v", "rel_v", "prev_a", "psi")
+"""State s(t) of Eq. 7: lead acceleration [m/s^2], headway theta [s], ego speed [m/s], relative speed
+nu = lead_v - ego_v [m/s], previous action a(t - dt) [m/s^2], cost indicator psi(t) [-]."""
+
+OBS_SCALE = (2.0, 2.0, 20.0, 3.0, 2.0, 1.0)
+"""Typical magnitude of each state entry (same order as OBS_NAMES); the networks divide by it."""
+
+
+def agent_reward_config(cfg: EnvConfig) -> RewardConfig:
+    """The reward and cost parameters an agent trains and acts with: the cost threshold omega + cost_margin."""
+    return RewardConfig(omega=cfg.omega + cfg.cost_margin)
+
+
+def delta_a_limit(cfg: EnvConfig, episodes_done: int) -> float:
+    """[m/s^2 per step] the curriculum's action-change limit after `episodes_done` training episodes.
+
+    No limit (a_max - a_min) before cfg.limit_start_episode, then a linear tightening to
+    cfg.max_delta_a over cfg.limit_ramp_episodes (Sec. III-C, "limits introduced once the agent learns")."""
+    free = cfg.a_max - cfg.a_min
+    if episodes_done < cfg.limit_start_episode:
+        return free
+    if cfg.limit_ramp_episodes <= 0:
+        return cfg.max_delta_a
+    done = min(1.0, (episodes_done - cfg.limit_start_episode) / cfg.limit_ramp_episodes)
+    return free + done * (cfg.max_delta_a - free)
+
+
+@dataclass
+class StepResult:
+    """One batched step. Tensors are float64 [N] (obs [N, 6]); `active` marks slots that stepped."""
+
+    obs: torch.Tensor
+    reward: torch.Tensor
+    cost: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    active: torch.Tensor
+    info: dict[str, torch.Tensor]
+
+
+class BatchedCarFollowingEnv:
+    """N car-following episodes stepped together as float64 tensors [N].
+
+    Each slot replays one trace of `traces`: the leader as recorded, the ego by Eq. 12 from the
+    human's initial position and speed. A slot is done at its trace's last sample or the end of its
+    window (EnvConfig.episode_steps; truncated) or at a collision, gap <= 0 (terminated, cost 1);
+    done slots stay frozen (`active` False) until `reset`.
+    Reward r = r_h + r_c (Eq. 9-11) with a_pred from `regressor` at the ego's simulated state; the
+    cost of a step is psi of the state it leads to (headway < omega + cost_margin, Eq. 6; the margin is
+    0 in the paper), info["violation"] whether that state is below omega itself (or a collision). A cost
+    or violation is *avoidable* (info["avoidable_cost"], info["avoidable_violation"]) once the episode
+    has been at or above its threshold: a trace that starts too close must first recover, and the
+    steps until then are costs the agent can shorten but not avoid. A collision always counts."""
+
+    def __init__(
+        self,
+        traces: TraceBatch,
+        regressor: nn.Module,
+        n_envs: int,
+        cfg: EnvConfig = EnvConfig(),
+        reward_cfg: RewardConfig | None = None,
+    ) -> None:
+        self.traces, self.regressor, self.n, self.cfg = traces, regressor.eval(), n_envs, cfg
+        self.leader = leader_features(traces, slice(None))  # lags missing at a trace's start filled
+        self.reward_cfg = reward_cfg or agent_reward_config(cfg)
+        self.violation_cfg = RewardConfig(omega=cfg.omega)  # what is reported: below omega itself
+        self.limit = cfg.max_delta_a
+        zeros = torch.zeros(n_envs, dtype=torch.float64)
+        self.trace = torch.zeros(n_envs, dtype=torch.long)
+        self.k = torch.zeros(n_envs, dtype=torch.long)
+        self.end = torch.zeros(n_envs, dtype=torch.long)
+        self.ego_x, self.ego_v, self.prev_a, self.psi = (
+            zeros.clone(),
+            zeros.clone(),
+            zeros.clone(),
+            zeros.clone(),
+        )
+        self.done = torch.ones(n_envs, dtype=torch.bool)
+        self.recovered = torch.zeros(n_envs, dtype=torch.bool)  # headway >= omega + margin reached
+        self.reached_omega = torch.zeros(n_envs, dtype=torch.bool)  # headway >= omega reached
+
+    # --- state ---------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The slots' state (for exact resume of training)."""
+        names = (
+            "trace",
+            "k",
+            "end",
+            "ego_x",
+            "ego_v",
+            "prev_a",
+            "psi",
+            "done",
+            "recovered",
+            "reached_omega",
+        )
+        return {name: getattr(self, name).clone() for name in names} | {
+            "limit": torch.tensor(self.limit)
+        }
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for name, value in state.items():
+            if name == "limit":
+                self.limit = float(value)
+            else:
+                setattr(self, name, value.clone())
+
+    def _at(self, column: str, k: torch.Tensor | None = None) -> torch.Tensor:
+        source = self.leader if column in self.leader else self.traces.data
+        return source[column][self.trace, self.k if k is None else k]
+
+    def _headway(self, k: torch.Tensor, ego_x: torch.Tensor, ego_v: torch.Tensor) -> torch.Tensor:
+        g = gap(self._at("lead_x", k), ego_x, self._at("lead_length", k), self._at("ego_length", k))
+        return g, headway(g, ego_v)
+
+    def observe(self) -> torch.Tensor:
+        """The state s(t) of every slot, float64 [N, 6] in OBS_NAMES order."""
+        _, theta = self._headway(self.k, self.ego_x, self.ego_v)
+        return torch.stack(
+            [
+                self._at("lead_a"),
+                theta.clamp(max=self.cfg.headway_cap),
+                self.ego_v,
+                self._at("lead_v") - self.ego_v,
+                self.prev_a,
+                self.psi,
+            ],
+            dim=1,
+        )
+
+    def reset(
+        self, which: torch.Tensor | None = None, traces: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Start new episodes in the slots `which` (bool [N], default all) on `traces` (indices into
+        the trace batch, one per started slot), each over its whole trace. Without `traces`: uniformly
+        random traces, over a random window of cfg.episode_steps steps when that is > 0. Returns observe()."""
+        which = torch.ones(self.n, dtype=torch.bool) if which is None else which
+        count = int(which.sum())
+        start = torch.zeros(count, dtype=torch.long)
+        last = None if traces is None else self.traces.lengths[traces] - 1
+        if traces is None:
+            traces = torch.randint(self.traces.n, (count,))
+            last = self.traces.lengths[traces] - 1
+            if self.cfg.episode_steps > 0:
+                room = (last - self.cfg.episode_steps).clamp(min=0) + 1
+                start = (torch.rand(count, dtype=torch.float64) * room).long()
+                last = torch.minimum(start + self.cfg.episode_steps, last)
+        self.trace[which], self.k[which], self.end[which] = traces, start, last
+        self.ego_x[which] = self.traces["ego_x"][traces, start]
+        self.ego_v[which] = self.traces["ego_v"][traces, start]
+        self.prev_a[which] = self.traces["ego_a"][traces, start]
+        _, theta = self._headway(self.k, self.ego_x, self.ego_v)
+        self.psi[which] = cost(theta, self.reward_cfg)[which]
+        self.recovered[which] = self.psi[which] == 0.0
+        self.reached_omega[which] = cost(theta, self.violation_cfg)[which] == 0.0
+        self.done[which] = False
+        return self.observe()
+
+    # --- dynamics ------------------------------------------------------------------------
+    def predicted_acceleration(self) -> torch.Tensor:
+        """a_pred [m/s^2] of the style's regressor at the ego's simulated state (lead features from data)."""
+        _, theta = self._headway(self.k, self.ego_x, self.ego_v)
+        sim = {"ego_v": self.ego_v, "headway": theta.clamp(max=self.cfg.headway_cap)}
+        features = torch.stack([sim[f] if f in sim else self._at(f) for f in FEATURES], dim=1)
+        with torch.no_grad():
+            return self.regressor(features).to(torch.float64).reshape(-1)
+
+    def step(self, action: torch.Tensor) -> StepResult:
+        """Apply accelerations `action` [N]: clipped to [a_min, a_max] and to prev_a +- limit, then
+        raised where needed so that speed stays >= 0 (no reversing, as in aa_viz.closed_loop.drive)."""
+        cfg, active = self.cfg, ~self.done
+        a = action.to(torch.float64).reshape(-1).clamp(cfg.a_min, cfg.a_max)
+        a = torch.minimum(torch.maximum(a, self.prev_a - self.limit), self.prev_a + self.limit)
+        a = torch.maximum(a, -self.ego_v / cfg.dt)
+        a_pred = self.predicted_acceleration()
+        jerk = (a - self.prev_a) / cfg.dt
+        r_h, r_c = human_similarity(a - a_pred, self.reward_cfg), comfort(jerk, self.reward_cfg)
+        x, v = motion_step(self.ego_x, self.ego_v, a, cfg.dt)
+        v = v.clamp(min=0.0)  # rounding only: a >= -v / dt
+        last = self.end
+        k = torch.minimum(self.k + 1, last)
+        g, theta = self._headway(k, x, v)
+        collided = g <= 0.0
+        c = torch.where(collided, 1.0, cost(theta, self.reward_cfg))
+
+        def keep(new: torch.Tensor, old: torch.Tensor) -> torch.Tensor:
+            return torch.where(active, new, old)
+
+        self.ego_x, self.ego_v, self.prev_a = (
+            keep(x, self.ego_x),
+            keep(v, self.ego_v),
+            keep(a, self.prev_a),
+        )
+        self.k, self.psi = keep(k, self.k), keep(c, self.psi)
+        violation = torch.where(collided, 1.0, cost(theta, self.violation_cfg))
+        avoidable = torch.where(self.recovered | collided, c, 0.0)
+        avoidable_violation = torch.where(self.reached_omega | collided, violation, 0.0)
+        self.recovered = self.recovered | (active & (c == 0.0))
+        self.reached_omega = self.reached_omega | (active & (violation == 0.0))
+        terminated = collided & active
+        truncated = (k >= last) & active & ~collided
+        self.done = self.done | terminated | truncated
+        zero = torch.zeros_like(a)
+        info = {
+            "accel": a,
+            "a_pred": a_pred,
+            "reward_human": r_h,
+            "reward_comfort": r_c,
+            "jerk": jerk,
+            "gap": g,
+            "headway": theta,
+            "avoidable_cost": avoidable,
+            "violation": violation,
+            "avoidable_violation": avoidable_violation,
+        }
+        return StepResult(
+            obs=self.observe(),
+            reward=torch.where(active, r_h + r_c, zero),
+            cost=torch.where(active, c, zero),
+            terminated=terminated,
+            truncated=truncated,
+            active=active,
+            info={name: torch.where(active, value, zero) for name, value in info.items()},
+        )
+
+
+def run_episodes(
+    env: BatchedCarFollowingEnv, policy, traces: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """Play one episode per slot on `traces` (len == env.n) with `policy(obs [N, 6]) -> action [N]`.
+
+    Returns float64 [N, T] tensors (step k: the action at k and the state it leads to; reward, cost,
+    a_pred, ...) and a bool `mask` [N, T] of the steps each slot really took."""
+    obs = env.reset(traces=traces)
+    rows: dict[str, list[torch.Tensor]] = {}
+    while not bool(env.done.all()):
+        res = env.step(policy(obs))
+        obs = res.obs
+        for name, value in {
+            "reward": res.reward,
+            "cost": res.cost,
+            "mask": res.active,
+            **res.info,
+        }.items():
+            rows.setdefault(name, []).append(value)
+    return {name: torch.stack(values, dim=1) for name, values in rows.items()}
+
+
+class CarFollowingEnv(gym.Env):
+    """A `gymnasium.Env` over one trace at a time: BatchedCarFollowingEnv with N = 1 (same step code).
+
+    `reset(options={"trace": i})` picks trace i of the batch; otherwise a random one (np_random)."""
+
+    metadata = {"render_modes": []}  # noqa: RUF012
+
+    def __init__(
+        self,
+        traces: TraceBatch,
+        regressor: nn.Module,
+        cfg: EnvConfig = EnvConfig(),
+        reward_cfg: RewardConfig | None = None,
+    ) -> None:
+        self.batched = BatchedCarFollowingEnv(traces, regressor, 1, cfg, reward_cfg)
+        self.observation_space = gym.spaces.Box(
+            -np.inf, np.inf, shape=(len(OBS_NAMES),), dtype=np.float64
+        )
+        self.action_space = gym.spaces.Box(cfg.a_min, cfg.a_max, shape=(1,), dtype=np.float64)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        trace = (options or {}).get("trace", int(self.np_random.integers(self.batched.traces.n)))
+        obs = self.batched.reset(traces=torch.tensor([trace]))
+        return obs[0].numpy(), {"trace_id": self.batched.traces.trace_ids[trace]}
+
+    def step(self, action):
+        res = self.batched.step(torch.as_tensor(np.asarray(action, dtype=np.float64)).reshape(1))
+        info = {name: float(value[0]) for name, value in res.info.items()} | {
+            "cost": float(res.cost[0])
+        }
+        return (
+            res.obs[0].numpy(),
+            float(res.reward[0]),
+            bool(res.terminated[0]),
+            bool(res.truncated[0]),
+            info,
+        )

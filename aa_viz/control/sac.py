@@ -1,0 +1,165 @@
+"""The SAC-Lagrangian agent (paper Sec. III-C, Table III; Ha et al. 2020, Roy et al. 2021): twin reward
+critics and a cost critic, a squashed-Gaussian actor, automatic entropy tuning and the multiplier."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import torch
+
+from aa_viz.config import EnvConfig, SACConfig
+from aa_viz.control.env import OBS_NAMES, OBS_SCALE
+from aa_viz.control.lagrange import LagrangeMultiplier
+from aa_viz.control.networks import Actor, CriticEnsemble
+from aa_viz.errors import OptionError
+
+
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with one fused kernel per step over all of an optimiser's tensors."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+def cost_target(
+    cost: torch.Tensor, q_next: torch.Tensor, terminated: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """y_c = c + gamma (1 - d) Q_c'(s', a') + gamma d / (1 - gamma): a terminal transition (a collision)
+    leads to an absorbing violation, cost 1 at every later step."""
+    return cost + gamma * (1.0 - terminated) * q_next + gamma / (1.0 - gamma) * terminated
+
+
+class SACLagrangian:
+    """Actor, critics (+ targets), temperature and Lagrange multiplier, with the update of one mini-batch.
+
+    Losses, with lambda the normalised multiplier and alpha the temperature:
+      critics: (Q_r1,2(s, a) - y_r)^2 + (Q_c(s, a) - y_c)^2,
+               y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')),
+               y_c = c + gamma (1 - d) Q_c'(s', a') + gamma d / (1 - gamma),  a' ~ pi(.|s');
+      actor:   alpha log pi(a|s) - (1 - lambda) min Q_r1,2(s, a) + lambda Q_c(s, a),  a ~ pi(.|s);
+      alpha:   -log alpha (log pi(a|s) + target_entropy)  (Haarnoja et al. 2018).
+    The gradients of these losses are written out by hand (Actor.backward, CriticEnsemble.backward; a
+    test checks them against autograd): at batch 128 an update is bound by per-op overhead, and this takes
+    it from ~330 tensor ops (autograd) to ~210.
+    The only terminal transitions (d = 1) are collisions, and y_c treats one as an absorbing violation
+    (cost 1 every step after it, gamma / (1 - gamma) discounted): ended with cost 1 only, a crash costs
+    less than driving on below omega, and agents on traces that start too close learnt to crash.
+    `constrained=False` is Ego_DRL: lambda fixed at 0."""
+
+    def __init__(
+        self,
+        cfg: SACConfig = SACConfig(),
+        env_cfg: EnvConfig = EnvConfig(),
+        constrained: bool = True,
+    ):
+        self.cfg, self.env_cfg, self.constrained = cfg, env_cfg, constrained
+        if env_cfg.a_min != -env_cfg.a_max:
+            raise OptionError(
+                f"--a-min {env_cfg.a_min} / --a-max {env_cfg.a_max}",
+                "the agent's tanh-squashed actions need a symmetric range",
+                "give a_min = -a_max",
+            )
+        self.a_bound = env_cfg.a_max  # [-4, 4] m/s^2 (Sec. III-C)
+        self.obs_scale = torch.tensor(OBS_SCALE, dtype=torch.float32)
+        self.actor = Actor(len(OBS_NAMES), cfg.actor_hidden, self.a_bound)
+        self.critics = CriticEnsemble(len(OBS_NAMES) + 1, cfg.critic_hidden)
+        self.targets = copy.deepcopy(self.critics).requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(cfg.initial_alpha), requires_grad=True)
+        self.lagrange = LagrangeMultiplier(
+            cfg.initial_lambda, cfg.lambda_lr, cfg.cost_threshold, fixed=not constrained
+        )
+        # The temperature shares the actor's Adam (same lr; its loss has no gradient in the actor).
+        self.actor_opt = adam([*self.actor.parameters(), self.log_alpha], cfg.lr)
+        self.critic_opt = adam(self.critics.parameters(), cfg.lr)
+        self.critic_params, self.target_params = (
+            list(self.critics.parameters()),
+            list(self.targets.parameters()),
+        )
+
+    def matmul_precision(self) -> torch.autocast:
+        """Forward passes' matmuls in SACConfig.matmul_dtype (weights, losses and Adam stay float32)."""
+        return torch.autocast(
+            "cpu", dtype=torch.bfloat16, enabled=self.cfg.matmul_dtype == "bfloat16"
+        )
+
+    def scale(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.to(torch.float32) / self.obs_scale
+
+    def critic_input(self, obs_n: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.cat([obs_n, (action / self.a_bound).unsqueeze(-1)], dim=-1)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """Accelerations [N] (float64, m/s^2) for states obs [N, 6]."""
+        obs_n = self.scale(obs)
+        action = self.actor.greedy(obs_n) if deterministic else self.actor.sample(obs_n)[0]
+        return action.to(torch.float64)
+
+    @torch.no_grad()  # gradients are written out by hand (the networks' `backward`), no autograd graph
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One gradient step of critics, actor and temperature on a mini-batch; soft target update."""
+        cfg, lam, n = self.cfg, self.lagrange.value.to(torch.float32), batch["reward"].shape[0]
+        obs_n, next_n = self.scale(batch["obs"]), self.scale(batch["next_obs"])
+        alpha = self.log_alpha.detach().exp()
+        with self.matmul_precision():
+            # One actor pass draws a' ~ pi(.|s') for the targets and a ~ pi(.|s) for the actor loss: the
+            # actor does not change in between, so this is CleanRL's two passes in one.
+            both = self.actor.draw(torch.cat([next_n, obs_n]))
+            pi = both.rows(slice(n, None))
+            # Targets: y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')),
+            # y_c = c + gamma (1 - d) Q_c' + gamma d / (1 - gamma) (a collision: violation ever after).
+            q_next = self.targets(self.critic_input(next_n, both.action[:n]))
+            live = cfg.gamma * (1.0 - batch["terminated"])
+            y_r = batch["reward"] + live * (
+                torch.minimum(q_next[0], q_next[1]) - alpha * both.log_prob[:n]
+            )
+            y_c = cost_target(batch["cost"], q_next[2], batch["terminated"], cfg.gamma)
+            # Critic loss: sum over Q_r1, Q_r2 (on y_r) and Q_c (on y_c) of the mean squared TD error.
+            q, inputs = self.critics.values(self.critic_input(obs_n, batch["action"]))
+            td = q - torch.stack([y_r, y_r, y_c])
+            critic_loss = td.square().mean(dim=1).sum()
+            self.critics.backward(2.0 * td / n, inputs, weights=True)  # d critic_loss / d Q
+            self.critic_opt.step()
+
+            # Actor loss, on the updated critics (frozen): mean(alpha log pi - (1 - lambda) min Q_r + lambda Q_c).
+            q_pi, inputs = self.critics.values(self.critic_input(obs_n, pi.action))
+            first = q_pi[0] <= q_pi[1]
+            actor_loss = (
+                alpha * pi.log_prob
+                - (1.0 - lam) * torch.where(first, q_pi[0], q_pi[1])
+                + lam * q_pi[2]
+            ).mean()
+            reward_weight = -(1.0 - lam) / n  # d actor_loss / d Q of the smaller reward critic
+            grad_q = torch.stack(
+                [reward_weight * first, reward_weight * ~first, (lam / n).expand(n)]
+            )
+            grad_action = self.critics.backward(grad_q, inputs, weights=False)[:, -1] / self.a_bound
+            self.actor.backward(pi, grad_action, alpha / n)  # d actor_loss / d log pi = alpha / n
+            # Temperature loss -mean(log alpha (log pi + target entropy)): its gradient in log alpha.
+            self.log_alpha.grad = -(pi.log_prob + cfg.target_entropy).mean()
+            self.actor_opt.step()
+
+        # Soft target update: theta' <- (1 - tau) theta' + tau theta.
+        torch._foreach_lerp_(self.target_params, self.critic_params, cfg.tau)
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "alpha": alpha}
+
+    def state_dict(self) -> dict:
+        """Everything an exact resume needs (networks, targets, optimisers, temperature, multiplier)."""
+        return {
+            "actor": self.actor.state_dict(),
+            "critics": self.critics.state_dict(),
+            "targets": self.targets.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "lagrange": self.lagrange.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critics.load_state_dict(state["critics"])
+        self.targets.load_state_dict(state["targets"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.lagrange.load_state_dict(state["lagrange"])

@@ -1,0 +1,347 @@
+"""Training of one SAC-Lagrangian (or Ego_DRL) agent on a style's traces (paper Sec. III-C, IV-D):
+batched collection, updates every 5 transitions, evaluation every 100 episodes, best model, resume."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import polars as pl
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
+from aa_viz.control.buffer import ReplayBuffer
+from aa_viz.control.checkpoint import load_state, save_state
+from aa_viz.control.env import OBS_NAMES, BatchedCarFollowingEnv, delta_a_limit, run_episodes
+from aa_viz.control.sac import SACLagrangian
+from aa_viz.data.batches import TraceBatch
+from aa_viz.errors import OptionError
+from data_adapters.io import atomic_path
+
+CHECKPOINT, BEST, METRICS = "checkpoint", "best", "training_metrics.parquet"
+METRIC_SCHEMA = {
+    "kind": pl.String,
+    "episode": pl.Int64,
+    "return": pl.Float64,
+    "violation_rate": pl.Float64,
+    "lambda": pl.Float64,
+    "alpha": pl.Float64,
+    "delta_a_limit": pl.Float64,
+    "min_headway": pl.Float64,
+    "rmse_to_regressor": pl.Float64,
+    "avoidable_violations": pl.Int64,
+}
+"""training_metrics.parquet: one row per training episode (kind "train") or evaluation ("eval");
+return = sum of r_h + r_c over an episode, violation_rate = share of its steps with psi = 1,
+avoidable_violations = its steps below omega after the headway had been at or above omega (or a
+collision), min_headway [s] and rmse_to_regressor [m/s^2] (agent vs regressor acceleration) for
+evaluations (an evaluation's return is the mean over its traces, its counts the sums)."""
+
+
+@dataclasses.dataclass
+class Loop:
+    """Counters of the training loop (saved in checkpoints)."""
+
+    episodes: int = 0
+    updates: int = 0
+    update_credit: float = 0.0
+    next_eval: int = 0
+    next_checkpoint: int = 0
+    best_score: float = -math.inf
+
+
+def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[str, float]:
+    """Greedy episodes on every trace of `env` (one slot each) with the paper's action-change limit."""
+    env.limit = env.cfg.max_delta_a
+    out = run_episodes(env, lambda obs: agent.act(obs, deterministic=True), torch.arange(env.n))
+    mask = out["mask"]
+    steps = mask.sum(dim=1).clamp(min=1)
+    error = (out["accel"] - out["a_pred"]).pow(2).where(mask, 0.0)
+    return {
+        "return": float(out["reward"].sum(dim=1).mean()),
+        "violation_rate": float(out["violation"].sum() / mask.sum()),
+        "min_headway": float(out["headway"].where(mask, math.inf).min()),
+        "rmse_to_regressor": float((error.sum(dim=1) / steps).sqrt().mean()),
+        "avoidable_violations": int(out["avoidable_violation"].sum()),
+    }
+
+
+def selection_score(metrics: dict[str, float]) -> float:
+    """Best-model key, safety first (Sec. IV-D: "after ensuring the safety constraint is met, the agent
+    tries to maximize the reward"): the evaluation return among models without avoidable violations
+    on the validation traces; a model with some ranks below all of those, by how many it has."""
+    count = metrics["avoidable_violations"]
+    return metrics["return"] if count == 0 else -1e6 * (1.0 + count)
+
+
+def measured_violations(avoidable: torch.Tensor, steps: torch.Tensor, measure: str) -> torch.Tensor:
+    """What the multiplier compares with b per finished episode (SACConfig.violation_measure), from
+    its avoidable violation steps and its length: 1/0 for "episode", their share for "step"."""
+    if measure == "episode":
+        return (avoidable > 0).to(torch.float64)
+    if measure == "step":
+        return avoidable / steps.clamp(min=1)
+    raise OptionError(
+        f"--violation-measure {measure}", "is not a violation measure", "use episode or step"
+    )
+
+
+class Trainer:
+    """State and steps of one agent's training; `run()` trains to `train_cfg.episodes`, resumable."""
+
+    def __init__(
+        self,
+        train: TraceBatch,
+        val: TraceBatch,
+        regressor: nn.Module,
+        folder: Path,
+        sac_cfg: SACConfig,
+        env_cfg: EnvConfig,
+        train_cfg: AgentTrainingConfig,
+        constrained: bool = True,
+    ) -> None:
+        torch.manual_seed(train_cfg.seed)
+        self.folder, self.sac_cfg, self.env_cfg, self.train_cfg = (
+            folder,
+            sac_cfg,
+            env_cfg,
+            train_cfg,
+        )
+        self.agent = SACLagrangian(sac_cfg, env_cfg, constrained)
+        self.env = BatchedCarFollowingEnv(train, regressor, train_cfg.n_envs, env_cfg)
+        self.val_env = BatchedCarFollowingEnv(val, regressor, val.n, env_cfg)
+        self.buffer = ReplayBuffer(sac_cfg.buffer_size, len(OBS_NAMES))
+        self.loop = Loop(next_eval=train_cfg.eval_every, next_checkpoint=train_cfg.checkpoint_every)
+        self.obs = self.env.reset()
+        zeros = torch.zeros(train_cfg.n_envs, dtype=torch.float64)
+        self.ep_return, self.ep_cost, self.ep_len = zeros.clone(), zeros.clone(), zeros.clone()
+        self.ep_avoidable, self.ep_avoidable_cost = zeros.clone(), zeros.clone()
+        self.rows: list[dict] = []
+
+    # --- one batched environment step -------------------------------------------------------
+    def collect_and_update(self) -> None:
+        """One batched step of all slots, its transitions stored, then n_envs / update_every updates."""
+        loop, cfg, env = self.loop, self.sac_cfg, self.env
+        env.limit = delta_a_limit(self.env_cfg, loop.episodes)
+        learning = loop.episodes >= cfg.random_episodes
+        if learning:
+            action = self.agent.act(self.obs)
+        else:
+            action = self.env_cfg.a_min + (self.env_cfg.a_max - self.env_cfg.a_min) * torch.rand(
+                env.n, dtype=torch.float64
+            )
+        res = env.step(action)
+        self.buffer.add(
+            obs=self.obs,
+            action=action,
+            reward=res.reward,
+            cost=res.cost,
+            next_obs=res.obs,
+            terminated=res.terminated.to(torch.float32),
+        )
+        self.ep_return += res.reward
+        self.ep_cost += res.info["violation"]  # below omega itself (what is reported)
+        self.ep_avoidable += res.info["avoidable_violation"]
+        self.ep_avoidable_cost += res.info[
+            "avoidable_cost"
+        ]  # below omega + margin (what lambda sees)
+        self.ep_len += 1
+        if learning:
+            loop.update_credit += env.n / cfg.update_every
+            for _ in range(int(loop.update_credit)):
+                self.agent.update(self.buffer.sample(cfg.batch_size))
+                loop.updates += 1
+            loop.update_credit -= int(loop.update_credit)
+        done = res.terminated | res.truncated
+        self.obs = res.obs
+        if bool(done.any()):
+            self.finish_episodes(done, learning)
+
+    def finish_episodes(self, done: torch.Tensor, learning: bool) -> None:
+        """Log the finished slots' episodes, step the multiplier on their violation rates, restart them."""
+        rates, avoidable = self.ep_cost[done] / self.ep_len[done], self.ep_avoidable[done]
+        if learning:
+            measured = measured_violations(
+                self.ep_avoidable_cost[done], self.ep_len[done], self.sac_cfg.violation_measure
+            )
+            self.agent.lagrange.update(measured)
+        lam, alpha = float(self.agent.lagrange.value), float(self.agent.log_alpha.detach().exp())
+        for ret, rate, count in zip(
+            self.ep_return[done].tolist(), rates.tolist(), avoidable.tolist(), strict=True
+        ):
+            self.loop.episodes += 1
+            self.rows.append(
+                {
+                    "kind": "train",
+                    "episode": self.loop.episodes,
+                    "return": ret,
+                    "violation_rate": rate,
+                    "lambda": lam,
+                    "alpha": alpha,
+                    "delta_a_limit": self.env.limit,
+                    "min_headway": None,
+                    "rmse_to_regressor": None,
+                    "avoidable_violations": int(count),
+                }
+            )
+        for acc in (
+            self.ep_return,
+            self.ep_cost,
+            self.ep_len,
+            self.ep_avoidable,
+            self.ep_avoidable_cost,
+        ):
+            acc[done] = 0.0
+        self.obs = self.env.reset(done)
+
+    # --- evaluation, best model, checkpoints ------------------------------------------------
+    def evaluate(self) -> dict[str, float]:
+        metrics = evaluate_policy(self.agent, self.val_env)
+        lam = float(self.agent.lagrange.value)
+        self.rows.append(
+            {
+                "kind": "eval",
+                "episode": self.loop.episodes,
+                **metrics,
+                "lambda": lam,
+                "alpha": float(self.agent.log_alpha.detach().exp()),
+                "delta_a_limit": self.env_cfg.max_delta_a,
+            }
+        )
+        score = selection_score(metrics)
+        if score > self.loop.best_score:
+            self.loop.best_score = score
+            save_state(
+                self.folder / BEST,
+                {
+                    "actor": self.agent.actor.state_dict(),
+                    "lambda": lam,
+                    "episode": self.loop.episodes,
+                    "eval": metrics,
+                    "constrained": self.agent.constrained,
+                    "sac": dataclasses.asdict(self.sac_cfg),
+                    "env": dataclasses.asdict(self.env_cfg),
+                },
+            )
+        return metrics
+
+    def state(self) -> dict:
+        return {
+            "agent": self.agent.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "env": self.env.state_dict(),
+            "loop": dataclasses.asdict(self.loop),
+            "rng": torch.get_rng_state(),
+            "obs": self.obs,
+            "ep_return": self.ep_return,
+            "ep_cost": self.ep_cost,
+            "ep_len": self.ep_len,
+            "ep_avoidable": self.ep_avoidable,
+            "ep_avoidable_cost": self.ep_avoidable_cost,
+            "rows": self.rows,
+        }
+
+    def save_checkpoint(self) -> None:
+        self.write_metrics()
+        save_state(self.folder / CHECKPOINT, self.state())
+
+    def restore(self) -> None:
+        """Continue from the folder's checkpoint (exactly: RNG, buffer, optimisers, slots, counters)."""
+        state = load_state(self.folder / CHECKPOINT)
+        self.agent.load_state_dict(state["agent"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.env.load_state_dict(state["env"])
+        self.loop = Loop(**state["loop"])
+        torch.set_rng_state(state["rng"])
+        self.obs, self.rows = state["obs"], state["rows"]
+        self.ep_return, self.ep_cost, self.ep_len = (
+            state["ep_return"],
+            state["ep_cost"],
+            state["ep_len"],
+        )
+        self.ep_avoidable, self.ep_avoidable_cost = (
+            state["ep_avoidable"],
+            state["ep_avoidable_cost"],
+        )
+
+    def metrics(self) -> pl.DataFrame:
+        return pl.DataFrame(self.rows, schema=METRIC_SCHEMA)
+
+    def write_metrics(self) -> None:
+        with atomic_path(self.folder / METRICS) as tmp:
+            self.metrics().write_parquet(tmp)
+
+    # --- the loop ------------------------------------------------------------------------------
+    def run(
+        self, progress: bool = True, recorder=None, label: str = "", position: int = 0
+    ) -> pl.DataFrame:
+        """Train until train_cfg.episodes episodes have finished; returns the metrics table.
+        `position` is the progress bar's line (agents trained side by side each get their own)."""
+        total, cfg = self.train_cfg.episodes, self.train_cfg
+        bar = tqdm(
+            total=total,
+            initial=min(self.loop.episodes, total),
+            desc=label,
+            disable=not progress,
+            unit="ep",
+            leave=False,
+            position=position,
+        )
+        while self.loop.episodes < total:
+            before = len(self.rows)
+            self.collect_and_update()
+            for row in self.rows[before:]:
+                if recorder is not None:
+                    recorder.log_episode(
+                        row["episode"], {k: row[k] for k in ("return", "violation_rate", "lambda")}
+                    )
+                bar.set_postfix(
+                    ret=f"{row['return']:.1f}",
+                    viol=f"{row['violation_rate']:.3f}",
+                    lam=f"{row['lambda']:.3f}",
+                )
+            bar.update(min(self.loop.episodes, total) - bar.n)
+            episodes = self.loop.episodes
+            if episodes >= self.loop.next_eval or episodes >= total:
+                self.loop.next_eval = (episodes // cfg.eval_every + 1) * cfg.eval_every
+                metrics = self.evaluate()
+                if recorder is not None:
+                    recorder.log_eval(
+                        episodes, metrics | {"lambda": float(self.agent.lagrange.value)}
+                    )
+            if episodes >= self.loop.next_checkpoint or episodes >= total:
+                self.loop.next_checkpoint = (
+                    episodes // cfg.checkpoint_every + 1
+                ) * cfg.checkpoint_every
+                self.save_checkpoint()
+        bar.close()
+        return self.metrics()
+
+
+def train_agent(
+    train: TraceBatch,
+    val: TraceBatch,
+    regressor: nn.Module,
+    folder: Path,
+    sac_cfg: SACConfig = SACConfig(),
+    env_cfg: EnvConfig = EnvConfig(),
+    train_cfg: AgentTrainingConfig = AgentTrainingConfig(),
+    constrained: bool = True,
+    resume: bool = False,
+    progress: bool = True,
+    recorder=None,
+    label: str = "",
+    position: int = 0,
+) -> pl.DataFrame:
+    """Train one agent into `folder` (checkpoint.*, best.*, training_metrics.parquet); returns its metrics.
+
+    `resume` continues from folder's checkpoint when there is one (else starts afresh)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(train_cfg.torch_threads)
+    trainer = Trainer(train, val, regressor, folder, sac_cfg, env_cfg, train_cfg, constrained)
+    if resume and (folder / f"{CHECKPOINT}.json").is_file():
+        trainer.restore()
+    return trainer.run(progress, recorder, label, position)

@@ -1,0 +1,100 @@
+"""Closed-loop driving: a controller drives the ego behind the recorded leaders of a TraceBatch by
+the paper's motion model (Eq. 12), all traces (and optionally a population of parameter sets) at once."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from aa_viz.config import EnvConfig
+from aa_viz.data.batches import TraceBatch
+from aa_viz.driving import physics
+
+Controller = Callable[[dict[str, torch.Tensor]], torch.Tensor]
+"""Maps the state (dict of [N] or [P, N] float64 tensors, keys STATE_KEYS) to accelerations [m/s^2]."""
+STATE_KEYS = (
+    "ego_v",
+    "gap",
+    "rel_v",
+    "headway",
+    "lead_v",
+    "lead_a",
+    "lead_v_lag1",
+    "lead_v_lag2",
+    "lead_a_lag1",
+    "lead_a_lag2",
+    "prev_action",
+)
+FEATURES = (
+    "lead_a_lag2",
+    "lead_a_lag1",
+    "lead_a",
+    "lead_v_lag2",
+    "lead_v_lag1",
+    "lead_v",
+    "ego_v",
+    "headway",
+)
+"""The acceleration predictors' inputs, Eq. (3) in order: lead acceleration [m/s^2] and speed [m/s] at t - 2dt, t - dt, t; ego speed [m/s]; headway [s]."""
+DEFAULT_ENV = EnvConfig()
+TRACKED = ("ego_x", "ego_v", "ego_a", "gap", "headway")
+"""The ego quantities a rollout produces, each [..., N, T]."""
+
+
+def leader_features(batch: TraceBatch, k: int | slice) -> dict[str, torch.Tensor]:
+    """Leader features at step(s) k; lags missing at a trace's start (NaN) take the current value."""
+    out = {name: batch[name][:, k] for name in ("lead_v", "lead_a")}
+    for lag in (1, 2):
+        for q in ("v", "a"):
+            raw = batch[f"lead_{q}_lag{lag}"][:, k]
+            out[f"lead_{q}_lag{lag}"] = torch.where(torch.isnan(raw), out[f"lead_{q}"], raw)
+    return out
+
+
+def drive(
+    batch: TraceBatch,
+    controller: Controller,
+    dt: float = 0.08,
+    env: EnvConfig = DEFAULT_ENV,
+    population: int = 0,
+) -> dict[str, torch.Tensor]:
+    """Run `controller` on every trace at once; returns TRACKED tensors [N, T] ([P, N, T] with a population).
+
+    The ego starts at the recorded position and speed of step 0, the previous action at the recorded
+    acceleration. Each step: gap and headway from the simulated ego (Eq. 1), headway capped at
+    env.headway_cap in the state only, action clipped to [a_min, a_max] and raised where needed so
+    that speed stays >= 0 (no reversing), then Eq. 12. `population` > 0 starts P copies, for
+    controllers whose parameters broadcast as [P, 1] (calibration)."""
+    shape = (population, batch.n) if population else (batch.n,)
+    x = batch["ego_x"][:, 0].expand(shape).clone()
+    v = batch["ego_v"][:, 0].expand(shape).clone()
+    prev = batch["ego_a"][:, 0].expand(shape).clone()
+    out: dict[str, list[torch.Tensor]] = {name: [] for name in TRACKED}
+    # step-major copies, so each step reads contiguous rows: the leader's features and the position
+    # its rear bumper would have for an ego at x = 0 (gap = that - ego_x)
+    leader = {
+        name: values.T.contiguous() for name, values in leader_features(batch, slice(None)).items()
+    }
+    rear = physics.gap(
+        batch["lead_x"], 0.0, batch["lead_length"], batch["ego_length"]
+    ).T.contiguous()
+    for k in range(batch.steps):
+        g = rear[k] - x
+        hw = physics.headway(g, v)
+        lead = {name: values[k] for name, values in leader.items()}
+        state = {
+            "ego_v": v,
+            "gap": g,
+            "rel_v": lead["lead_v"] - v,
+            "headway": hw.clamp(max=env.headway_cap),
+            "prev_action": prev,
+            **lead,
+        }
+        a = controller(state).clamp(env.a_min, env.a_max)
+        a = torch.maximum(a, -v / dt)
+        for name, value in zip(TRACKED, (x, v, a, g, hw), strict=True):
+            out[name].append(value)
+        x, v = physics.motion_step(x, v, a, dt)
+        v, prev = v.clamp(min=0.0), a
+    return {name: torch.stack(values, dim=-1) for name, values in out.items()}

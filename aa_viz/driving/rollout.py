@@ -1,0 +1,99 @@
+"""Closed-loop rollouts: a controller drives the ego behind the recorded leader by the paper's
+motion model (Eq. 12), batched over all traces with torch, returned as the ROLLOUT table."""
+
+from __future__ import annotations
+
+import numpy as np
+import polars as pl
+import torch
+
+from aa_viz.config import EnvConfig
+from aa_viz.data.batches import TraceBatch
+from aa_viz.driving import rewards
+from aa_viz.driving.drive import DEFAULT_ENV, FEATURES, TRACKED, Controller, drive, leader_features
+from data_adapters.schema import ROLLOUT
+
+DEFAULT_REWARD = rewards.RewardConfig()
+
+
+def _predicted(
+    batch: TraceBatch, ego_v: torch.Tensor, hw: torch.Tensor, model: torch.nn.Module, env: EnvConfig
+):
+    """The DNN's prediction [m/s^2] at every (trace, step) of a rollout's states, [N, T]."""
+    feats = {
+        **leader_features(batch, slice(None)),
+        "ego_v": ego_v,
+        "headway": hw.clamp(max=env.headway_cap),
+    }
+    with torch.no_grad():
+        return model(torch.stack([feats[f] for f in FEATURES], dim=-1))
+
+
+def rollout_frame(
+    batch: TraceBatch,
+    track: dict[str, torch.Tensor],
+    controller: str,
+    style: str,
+    dt: float = 0.08,
+    predictor: torch.nn.Module | None = None,
+    env: EnvConfig = DEFAULT_ENV,
+    reward: rewards.RewardConfig = DEFAULT_REWARD,
+) -> pl.DataFrame:
+    """The ROLLOUT table of tracked [N, T] tensors: jerk = (a_k - a_{k-1}) / dt with a_{-1} the recorded
+    acceleration of step 0; r_h against `predictor` at the rollout's own states (null without one)."""
+    a = track["ego_a"]
+    jerk = torch.diff(a, dim=1, prepend=batch["ego_a"][:, :1]) / dt
+    columns = {
+        **track,
+        "jerk": jerk,
+        "reward_comfort": rewards.comfort(jerk, reward),
+        "cost": rewards.cost(track["headway"], reward),
+        **{name: batch[name] for name in ("t", "lead_x", "lead_v", "lead_a")},
+    }
+    if predictor is not None:
+        xi = a - _predicted(batch, track["ego_v"], track["headway"], predictor, env)
+        columns["reward_human"] = rewards.human_similarity(xi, reward)
+    mask = batch.mask.numpy()
+    rows, steps = np.nonzero(mask)
+    frame = pl.DataFrame(
+        {
+            "trace_id": pl.Series(batch.trace_ids, dtype=pl.String).gather(rows),
+            "controller": controller,
+            "style": style,
+            "step": steps.astype(np.int32),
+            **{name: value.numpy()[mask] for name, value in columns.items()},
+        }
+    )
+    return frame.with_columns(
+        pl.lit(None, pl.Float64).alias(name)
+        for name in ("reward_human", "lagrange")
+        if name not in frame.columns
+    ).select(pl.col(name).cast(dtype) for name, dtype in ROLLOUT.items())
+
+
+def simulate(
+    batch: TraceBatch,
+    controller: Controller,
+    dt: float = 0.08,
+    style: str = "",
+    name: str = "",
+    predictor: torch.nn.Module | None = None,
+    env: EnvConfig = DEFAULT_ENV,
+    reward: rewards.RewardConfig = DEFAULT_REWARD,
+) -> pl.DataFrame:
+    """Closed loop of `controller` (called `name`) on all traces of `batch`, as a ROLLOUT table."""
+    track = drive(batch, controller, dt, env)
+    return rollout_frame(batch, track, name, style, dt, predictor, env, reward)
+
+
+def human_rollout(
+    batch: TraceBatch,
+    style: str = "",
+    dt: float = 0.08,
+    predictor: torch.nn.Module | None = None,
+    env: EnvConfig = DEFAULT_ENV,
+    reward: rewards.RewardConfig = DEFAULT_REWARD,
+) -> pl.DataFrame:
+    """The recorded drive itself as controller "human", with rewards computed as for any controller."""
+    track = {name: batch[name] for name in TRACKED}
+    return rollout_frame(batch, track, "human", style, dt, predictor, env, reward)

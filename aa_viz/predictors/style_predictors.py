@@ -1,0 +1,177 @@
+"""Per-style predictors of a run folder: which rows and traces belong to a style, fitting IDM-MAE
+and Gipps, training the DNN regressors, and loading them all back from `models/`."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import polars as pl
+
+from aa_viz.config import STYLES, CalibrationConfig, RegressorConfig
+from aa_viz.data.batches import TraceBatch, batch_traces
+from aa_viz.data.splits import ensure_splits, style_trace_ids, with_split
+from aa_viz.errors import OptionError, RunError
+from aa_viz.predictors.calibrate import (
+    Calibration,
+    fit_closed_loop,
+    fit_open_loop,
+    load_calibration,
+    save_calibration,
+)
+from aa_viz.predictors.gipps import GippsParams
+from aa_viz.predictors.idm import IDM_PRESETS, IDMParams
+from aa_viz.predictors.regressor import Regressor, train_regressor
+from aa_viz.runs import Run
+
+DEFAULT_CALIBRATION = CalibrationConfig()
+FIT_FILES = {"idm": "idm_mae", "gipps": "gipps"}
+"""Calibrated model kind -> file stem in models/ (`<stem>_<style>.json`) and controller name."""
+
+
+def check_styles(styles) -> tuple[str, ...]:
+    """`styles` as a tuple, or OptionError naming the first that is not one of STYLES."""
+    bad = [s for s in styles if s not in STYLES]
+    if bad:
+        raise OptionError(
+            f"style {bad[0]!r}", "is not a driving style", f"use any of: {', '.join(STYLES)}"
+        )
+    return tuple(styles)
+
+
+def style_rows(tags: pl.DataFrame, style: str) -> pl.DataFrame:
+    """The rows tagged with `style` (the paper's "driver behavior dataset"; a row may carry two tags)."""
+    return tags.filter(pl.col(f"is_{style}"))
+
+
+def style_traces(
+    trace_styles: pl.DataFrame, splits: pl.DataFrame, style: str, split: str
+) -> list[str]:
+    """Ids of the `style` traces in `split` (closed loop, RL agents): aa_viz.splits.style_trace_ids."""
+    return style_trace_ids(splits, trace_styles, style)[split]
+
+
+def style_batch(
+    tags: pl.DataFrame,
+    trace_styles: pl.DataFrame,
+    splits: pl.DataFrame,
+    style: str,
+    split: str,
+) -> TraceBatch | None:
+    """The TraceBatch of the `style` traces in `split` (rows from `tags`), or None when there are none."""
+    ids = style_traces(trace_styles, splits, style, split)
+    return batch_traces(tags, ids) if ids else None
+
+
+def fit_baselines(
+    run: Run,
+    kinds=("idm", "gipps"),
+    styles=STYLES,
+    cfg: CalibrationConfig = DEFAULT_CALIBRATION,
+    progress: bool = True,
+) -> dict[tuple[str, str], Calibration]:
+    """Calibrate each kind per style on the style's training rows (open loop) or training traces
+    (closed loop), save `models/<idm_mae|gipps>_<style>.json` and record the manifest step."""
+    tags = run.read("tags", "aa-viz fit")
+    splits = ensure_splits(run)
+    closed = cfg.objective == "closed_loop"
+    trace_styles = run.read("trace_styles", "aa-viz fit") if closed else None
+    out = {}
+    for style in check_styles(styles):
+        if closed:
+            fit, data = fit_closed_loop, style_batch(tags, trace_styles, splits, style, "train")
+            if data is None:
+                raise RunError(
+                    str(run.path),
+                    f"has no training traces labelled {style!r}",
+                    "classify more data or drop the style",
+                )
+        else:
+            fit, data = (
+                fit_open_loop,
+                with_split(style_rows(tags, style), splits).filter(pl.col("split") == "train"),
+            )
+        for kind in kinds:
+            cal = fit(kind, data, cfg, progress)
+            save_calibration(
+                model_path(run, FIT_FILES[kind], style, ".json"),
+                cal,
+                style,
+                config=dataclasses.asdict(cfg),
+            )
+            out[(kind, style)] = cal
+    run.record_step(
+        "fit",
+        cfg,
+        counts={f"{k}_{s}": c.loss for (k, s), c in out.items()},
+        outputs=[f"models/{FIT_FILES[k]}_{s}.json" for k, s in out],
+    )
+    return out
+
+
+def train_regressors(
+    run: Run,
+    configs: dict[str, RegressorConfig],
+    profile: str = "paper",
+    progress: bool = True,
+) -> dict[str, tuple[Regressor, pl.DataFrame]]:
+    """Train and save `models/dnn_<style>` and `regressor_history_<style>.parquet` per style of `configs`
+    (e.g. regressor_preset(style, profile)); rows split as each config's split_by says; records the
+    manifest step."""
+    tags = run.read("tags", "aa-viz train-regressors")
+    splits = ensure_splits(run)
+    out = {}
+    check_styles(configs)
+    for style, cfg in configs.items():
+        rows = with_split(style_rows(tags, style), splits, cfg.split_by, cfg.split, cfg.seed)
+        model, history = train_regressor(rows, cfg, style=style, progress=progress)
+        model.meta["profile"] = profile
+        model.save(model_path(run, "dnn", style, ".json"))
+        run.write_table(f"regressor_history_{style}", history)
+        out[style] = (model, history)
+    run.record_step(
+        "train-regressors",
+        configs,
+        inputs=[run.table_path("tags")],
+        counts={s: m.meta for s, (m, _) in out.items()},
+        outputs=["splits.parquet", *[f"models/dnn_{s}.safetensors" for s in out]],
+    )
+    return out
+
+
+def model_path(run: Run, stem: str, style: str, suffix: str) -> Path:
+    """`RUN/models/<stem>_<style><suffix>` (the folder is created)."""
+    return run.subdir("models") / f"{stem}_{style}{suffix}"
+
+
+@dataclass(frozen=True)
+class StylePredictors:
+    """The fitted predictors of one style."""
+
+    dnn: Regressor
+    idm: IDMParams
+    idm_mae: IDMParams
+    gipps: GippsParams
+
+
+def load_predictors(run: Run, style: str) -> StylePredictors:
+    """Load the style's DNN, IDM-MAE and Gipps from `models/` (IDM is the style's preset)."""
+    dnn_json = model_path(run, "dnn", style, ".json")
+    if not dnn_json.is_file():
+        raise RunError(
+            str(dnn_json),
+            "missing (needed by aa-viz evaluate)",
+            "run `aa-viz train-regressors RUN` first",
+        )
+    fitted = {}
+    for kind, stem in FIT_FILES.items():
+        path = model_path(run, stem, style, ".json")
+        if not path.is_file():
+            raise RunError(
+                str(path), "missing (needed by aa-viz evaluate)", "run `aa-viz fit RUN` first"
+            )
+        fitted[kind] = load_calibration(path).params
+    return StylePredictors(
+        Regressor.load(dnn_json), IDM_PRESETS[style], fitted["idm"], fitted["gipps"]
+    )

@@ -1,0 +1,66 @@
+"""The one colour palette of aa-viz: a colour-blind-safe colour per driving style (Okabe–Ito),
+shared by the explorer, the figures and the recordings so a style looks the same everywhere."""
+
+from __future__ import annotations
+
+from aa_viz.config import STYLES
+
+# Okabe & Ito (2008), "Color Universal Design": distinguishable under the common colour-vision
+# deficiencies. Vermillion, blue and bluish green for aggressive, normal and conservative.
+STYLE_COLORS: dict[str, str] = {
+    "aggressive": "#D55E00",
+    "normal": "#0072B2",
+    "conservative": "#009E73",
+}
+"""hex colour of each style, in STYLES order."""
+
+UNLABELLED_COLOR = "#999999"
+"""grey for traces or actions without a style (label null)."""
+
+# Further Okabe–Ito colours for series that are not styles (ego vs lead vehicle, controllers).
+SERIES_COLORS: tuple[str, ...] = ("#000000", "#E69F00", "#56B4E9", "#CC79A7", "#F0E442")
+
+
+CONTROLLER_COLORS: dict[str, str] = {
+    "human": "#009E73",
+    "dnn": "#56B4E9",
+    "idm": "#E69F00",
+    "idm_mae": "#F0E442",
+    "gipps": "#CC79A7",
+    "cdrl": "#0072B2",
+    "ego_drl": "#D55E00",
+}
+"""hex colour of each controller of the ROLLOUT table (Okabe–Ito, no black: Rerun's viewer is dark)."""
+
+LEAD_COLOR = "#999999"
+"""grey for the leading vehicle in rollout views."""
+
+
+def hex_to_rgb(hex_code: str) -> tuple[int, int, int]:
+    """'#RRGGBB' as 0-255 RGB."""
+    code = hex_code.lstrip("#")
+    return (int(code[0:2], 16), int(code[2:4], 16), int(code[4:6], 16))
+
+
+def style_color(style: str | None) -> str:
+    """Hex colour of `style`; grey for None or an unknown name."""
+    return STYLE_COLORS.get(style or "", UNLABELLED_COLOR)
+
+
+def style_rgb(style: str | None) -> tuple[int, int, int]:
+    """The same colour as 0-255 RGB, for Rerun and other sinks that take integer colours."""
+    hex_code = style_color(style).lstrip("#")
+    return (int(hex_code[0:2], 16), int(hex_code[2:4], 16), int(hex_code[4:6], 16))
+
+
+__all__ = [
+    "CONTROLLER_COLORS",
+    "LEAD_COLOR",
+    "SERIES_COLORS",
+    "STYLES",
+    "STYLE_COLORS",
+    "UNLABELLED_COLOR",
+    "hex_to_rgb",
+    "style_color",
+    "style_rgb",
+]
