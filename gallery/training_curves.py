@@ -8,7 +8,7 @@ from pathlib import Path
 
 import polars as pl
 
-from aa_viz.control.trainer import all_metrics
+from aa_viz.control.pool import all_metrics
 from aa_viz.errors import RunError
 from aa_viz.runs import Run
 from aa_viz.sinks import figures

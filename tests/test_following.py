@@ -17,7 +17,7 @@ from aa_viz.data import extract as following
 from aa_viz.data import ingest as ingest_module
 from aa_viz.data.extract import extract_batches, extract_following
 from aa_viz.errors import OptionError
-from data_adapters import highd
+from data_adapters import highd, pairing
 from data_adapters.errors import DuplicateKeyError, EmptySelectionError, InvalidValueError
 from data_adapters.pairing import pairs_from_tracks
 from data_adapters.schema import FOLLOWING, PAIRS, PairData, conform
@@ -305,7 +305,7 @@ def test_windows_off_by_default_or_inf_and_too_short_is_an_option_error():
 
 
 def test_recordings_in_batches_give_the_same_traces_and_counts(fixture_result, monkeypatch):
-    assert following._lead_by_row(highd.read_tracks(FIXTURE).collect()) is not None  # fast path
+    assert pairing._lead_by_row(highd.read_tracks(FIXTURE).collect()) is not None  # fast path
     monkeypatch.setattr(ingest_module, "BATCH_RECORDINGS", 1)  # 01, then 02, read ahead
     batched = extract_batches(ingest_module.read_highd_batches(FIXTURE), SHORT)
     assert batched.following.equals(fixture_result.following)

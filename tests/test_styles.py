@@ -17,6 +17,7 @@ from aa_viz.config import STYLES, StylesConfig, TraceLabelConfig
 from aa_viz.errors import OptionError
 from aa_viz.runs import Run
 from aa_viz.styles import classify as styles
+from aa_viz.styles import statistics
 from data_adapters.errors import EmptySelectionError, InvalidValueError, MissingColumnError
 from data_adapters.schema import TAG_COLUMNS, TRACE_STYLES
 
@@ -237,7 +238,7 @@ def test_invalid_options_raise_option_errors():
     with pytest.raises(OptionError, match="min_share"):
         TraceLabelConfig(min_share=1.5)
     with pytest.raises(OptionError, match="accel_bins"):
-        styles.style_statistics(hand_tags(), accel_bins=[0.0, 1.0, 3.0])
+        statistics.style_statistics(hand_tags(), accel_bins=[0.0, 1.0, 3.0])
 
 
 # --- trace labels ------------------------------------------------------------------------------
@@ -294,7 +295,7 @@ def hand_tags() -> pl.DataFrame:
 
 def test_statistics_match_a_hand_computed_example():
     edges_a, edges_h = [-0.25, -0.15, -0.05, 0.05, 0.15, 0.25], [0.0, 1.0, 2.0]
-    stats = styles.style_statistics(hand_tags(), accel_bins=edges_a, headway_bins=edges_h)
+    stats = statistics.style_statistics(hand_tags(), accel_bins=edges_a, headway_bins=edges_h)
     summary = {row["style"]: row for row in stats.summary.iter_rows(named=True)}
     assert [summary[s]["n_tags"] for s in SCORE] == [1, 4, 2]
     assert summary["normal"]["share_of_rows"] == pytest.approx(0.8)
@@ -324,7 +325,7 @@ def test_statistics_match_a_hand_computed_example():
 
 def test_statistics_of_a_style_without_tags_are_null_not_nan():
     tags = hand_tags().with_columns(is_conservative=pl.lit(False))
-    stats = styles.style_statistics(tags)
+    stats = statistics.style_statistics(tags)
     row = stats.summary.filter(pl.col("style") == "conservative").row(0, named=True)
     assert row["n_tags"] == 0
     assert row["share_braking"] is None and row["accel_mode"] is None
@@ -344,16 +345,16 @@ def test_filter_tags_keeps_rows_that_pass_every_criterion():
     trace_styles = pl.DataFrame(
         {"trace_id": ["a", "b", "c"], "label": ["normal", "aggressive", None]}
     )
-    assert styles.filter_tags(tags).collect().height == 4
-    assert styles.filter_tags(tags, recordings=["r2"]).collect()["trace_id"].to_list() == ["b", "c"]
-    assert styles.filter_tags(tags, vehicle_classes=["truck"]).collect()["trace_id"].to_list() == [
+    assert statistics.filter_tags(tags).collect().height == 4
+    assert statistics.filter_tags(tags, recordings=["r2"]).collect()["trace_id"].to_list() == ["b", "c"]
+    assert statistics.filter_tags(tags, vehicle_classes=["truck"]).collect()["trace_id"].to_list() == [
         "c"
     ]
-    assert styles.filter_tags(tags, speed_range=(20.0, 30.0)).collect().height == 3
-    picked = styles.filter_tags(tags, labels=["normal", "aggressive"], trace_styles=trace_styles)
+    assert statistics.filter_tags(tags, speed_range=(20.0, 30.0)).collect().height == 3
+    picked = statistics.filter_tags(tags, labels=["normal", "aggressive"], trace_styles=trace_styles)
     assert picked.collect()["trace_id"].to_list() == ["a", "a", "b"]
     with pytest.raises(OptionError, match="trace_styles"):
-        styles.filter_tags(tags, labels=["normal"])
+        statistics.filter_tags(tags, labels=["normal"])
 
 
 # --- real data and the command -------------------------------------------------------------------
@@ -387,7 +388,7 @@ def test_real_openacc_data_yields_all_three_styles(name, request):
 def test_sample_tags_lean_the_way_the_paper_reports(sample_following):
     """Sec. IV-B on manually driven traces: conservative actions brake more often than aggressive
     ones, and the headway modes order aggressive < normal < conservative."""
-    summary = styles.style_statistics(styles.classify(sample_following)).summary
+    summary = statistics.style_statistics(styles.classify(sample_following)).summary
     by = {row["style"]: row for row in summary.iter_rows(named=True)}
     assert by["conservative"]["share_braking"] > 0.5 > by["aggressive"]["share_braking"]
     assert (
@@ -457,5 +458,5 @@ def test_pdf_support_is_where_densities_exceed_a_thousandth_of_the_peak():
             "density": [0.0005, 2.0, 0.01, 0.001],
         }
     )
-    assert styles.pdf_support(pdf) == (0.5, 1.5)  # 0.001 is not above 2.0 / 1000 = 0.002, 0.01 is
-    assert styles.pdf_support(pdf.clear()) is None
+    assert statistics.pdf_support(pdf) == (0.5, 1.5)  # 0.001 is not above 2.0 / 1000 = 0.002, 0.01 is
+    assert statistics.pdf_support(pdf.clear()) is None
