@@ -16,10 +16,12 @@ demo: $(STAMP)
 	$(VENV)/bin/aa-viz demo
 
 test: $(STAMP) chromium
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest
 
 lint: $(STAMP)
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/ruff check .
 
 # Browser tests use Debian's chromium; install it when missing and we are root.

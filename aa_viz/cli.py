@@ -1,5 +1,7 @@
 """The `aa-viz` command line: one subcommand per pipeline step, each registered by a module in
-`aa_viz.commands`. User errors print on one line and exit with code 2."""
+`aa_viz.commands`.
+
+User errors print on one line and exit with code 2."""
 
 from __future__ import annotations
 
@@ -15,7 +17,8 @@ from data_adapters.errors import InputError
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="aa-viz",
-        description="Human-like, safe car-following: styles, predictors, SAC-Lagrangian agents, made visible.",
+        description="Human-like, safe car-following: styles, predictors, SAC-Lagrangian agents, "
+        "made visible.",
     )
     parser.add_argument("--version", action="version", version=f"aa-viz {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)

@@ -31,7 +31,7 @@ class FollowingConfig:
     split its trace at each lane change."""
     max_gap_s: float = 0.3
     """[s] a hole in the source data longer than this splits a trace; shorter holes (a few samples)
-    are bridged by interpolation. Our choice (issue 2)."""
+    are bridged by interpolation. Our choice."""
     max_duration_s: float | None = None
     """[s] cut traces longer than this into consecutive windows of round(max_duration_s / dt) steps,
     each a trace of its own (the trace id's last field counts the windows); a last window shorter
@@ -41,7 +41,8 @@ class FollowingConfig:
 
 @dataclass(frozen=True)
 class StylesConfig:
-    """Rule-based classifier thresholds (paper Sec. III-A, Kesting et al. 2008; rule table: aa_viz.styles)."""
+    """Rule-based classifier thresholds (paper Sec. III-A, Kesting et al. 2008; rule table:
+    aa_viz.styles.classify)."""
 
     headway_aggressive: float = 1.0
     """[s] aggressive drivers keep a headway at or below this; the edge between branches H1
@@ -54,8 +55,9 @@ class StylesConfig:
     """[m/s] the gap counts as steady while |rel_v| <= this, closing below -this, opening above.
     Our choice (a little above highD's speed noise)."""
     accel_deadband: float = 0.1
-    """[m/s^2] ego and lead accelerations count as matched while |lead_a - ego_a| <= this. Our choice
-    (it puts the acceleration modes of the tags near the paper's -0.2 / 0 / +0.2, Sec. IV-B)."""
+    """[m/s^2] ego and lead accelerations count as matched while |lead_a - ego_a| <= this. Our
+    choice (it puts the acceleration modes of the tags near the paper's -0.2 / 0 / +0.2,
+    Sec. IV-B)."""
     horizon: float = 2.0
     """[s] anticipation horizon tau: an acceleration difference that works against the current
     rel_v reverses it when rel_v + tau * (lead_a - ego_a) leaves the closing (opening) band.
@@ -82,7 +84,8 @@ class TraceLabelConfig:
     """How a trace's label follows from the shares of its action tags (paper Sec. III-A)."""
 
     min_share: float = 0.0
-    """[-] the largest share must reach this for a label; otherwise the label is null. Our choice."""
+    """[-] the largest share must reach this for a label; otherwise the label is null. Our
+    choice."""
     tie_break: tuple[str, ...] = ("normal", "conservative", "aggressive")
     """order that breaks ties between equal largest shares. Our choice."""
 
@@ -112,7 +115,8 @@ class RegressorConfig:
     batch_size: int = 64
     """mini-batch size (Table I)."""
     min_delta: float = 0.001
-    """[m/s^2] early stopping: a validation MAE improvement below this counts as none (Sec. IV-C)."""
+    """[m/s^2] early stopping: a validation MAE improvement below this counts as none
+    (Sec. IV-C)."""
     patience: int = 5
     """[epochs] early stopping patience (Sec. IV-C)."""
     max_epochs: int = 200
@@ -120,11 +124,13 @@ class RegressorConfig:
     split: tuple[float, float, float] = (0.65, 0.15, 0.20)
     """train / validation / test shares (Sec. IV-C)."""
     split_by: Literal["trace", "row"] = "trace"
-    """the paper does not say; by trace (no trace crosses splits) by default, by row as an option."""
+    """the paper does not say; by trace (no trace crosses splits) by default, by row as an
+    option."""
     seed: int = 0
     """seed of the row split (by="row"), weight initialisation and batch order."""
     max_train_rows: int = 0
-    """[rows] cap on training rows, a seeded random subset (0: all). Our choice; the quick profile sets it."""
+    """[rows] cap on training rows, a seeded random subset (0: all). Our choice; the quick profile
+    sets it."""
 
 
 # Table I, per style.
@@ -135,8 +141,8 @@ REGRESSOR_PRESETS: dict[str, RegressorConfig] = {
 }
 
 QUICK_REGRESSOR = {"max_epochs": 8, "max_train_rows": 12_000, "lr": 1e-3}
-"""Changes of the `quick` profile (all three styles on the bundled sample in well under 2 min on
-2 cores): fewer epochs, a row cap, and a 10x learning rate to make up for them. Our choice."""
+"""Changes of the `quick` profile (sized so that all three styles train quickly on the bundled
+sample): fewer epochs, a row cap, and a 10x learning rate to make up for them. Our choice."""
 
 
 def regressor_preset(style: str, profile: Profile = "paper") -> RegressorConfig:
@@ -151,17 +157,20 @@ def regressor_preset(style: str, profile: Profile = "paper") -> RegressorConfig:
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    """IDM-MAE / Gipps calibration (paper Sec. IV-C, "IDM-MAE": parameters chosen to minimise the MAE)."""
+    """IDM-MAE / Gipps calibration (paper Sec. IV-C, "IDM-MAE": parameters chosen to minimise the
+    MAE)."""
 
     objective: Literal["open_loop", "closed_loop"] = "open_loop"
     """open_loop: MAE [m/s^2] of predicted vs measured ego acceleration on the style's training rows
-    (the paper's IDM-MAE); closed_loop: RMSE [m] of the simulated gap along the style's training traces."""
+    (the paper's IDM-MAE); closed_loop: RMSE [m] of the simulated gap along the style's training
+    traces."""
     population: int = 32
     """candidate parameter vectors per generation of differential evolution. Our choice."""
     generations: int = 40
     """differential-evolution generations of the global stage. Our choice."""
     search_rows: int = 50_000
-    """[rows] random subset on which the global stage runs; the polish then uses all rows. Our choice."""
+    """[rows] random subset on which the global stage runs; the polish then uses all rows. Our
+    choice."""
     search_traces: int = 48
     """[traces] random subset of training traces for the closed-loop objective. Our choice."""
     polish_iterations: int = 100
@@ -180,32 +189,36 @@ class EnvConfig:
     a_max: float = 4.0
     """[m/s^2] highest acceleration action (Sec. III-C)."""
     max_delta_a: float = 0.24
-    """[m/s^2 per step] limit on the change between consecutive actions (Sec. III-C, Salles et al. 2022)."""
+    """[m/s^2 per step] limit on the change between consecutive actions (Sec. III-C, Salles
+    et al. 2022)."""
     omega: float = 1.0
     """[s] safety headway: cost psi = 1 when headway < omega (Eq. 6, Sec. IV-D)."""
     cost_margin: float = 0.0
     """[s] constraint tightening: the agent's cost psi (cost critic, state entry, multiplier) counts
     headways below omega + cost_margin, while violations are reported against omega. 0 is the paper;
-    a few hundredths of a second keep a trained agent's brief dips (to 0.99 s, say) above omega. Our choice."""
+    a few hundredths of a second keep a trained agent's brief dips (to 0.99 s, say) above omega. Our
+    choice."""
     headway_cap: float = 10.0
     """[s] the headway the agent observes (and the regressor receives) is capped here, so a nearly
     stopped ego (headway = gap / 0.1 m/s) does not feed huge inputs. Our choice."""
     limit_start_episode: int = 100
-    """[episodes] curriculum (Sec. III-C: "initial episodes allow unrestricted changes"): before this many
-    finished training episodes any change within [a_min, a_max] is allowed. Default: the end of the
-    100 random exploration episodes (Table III). Our choice."""
+    """[episodes] curriculum (Sec. III-C: "initial episodes allow unrestricted changes"): before
+    this many finished training episodes any change within [a_min, a_max] is allowed. Default: the
+    end of the 100 random exploration episodes (Table III). Our choice."""
     limit_ramp_episodes: int = 200
     """[episodes] curriculum: from limit_start_episode the change limit tightens linearly from
-    a_max - a_min (no limit) to max_delta_a over this many episodes; 0 switches it on at once. Our choice."""
+    a_max - a_min (no limit) to max_delta_a over this many episodes; 0 switches it on at once. Our
+    choice."""
     episode_steps: int = 0
-    """[steps] 0: a training episode runs a whole trace from its start to its end (Sec. IV-D). N > 0:
-    it runs a window of at most N steps from a random start in the trace (the human's state there),
-    for long traces. Evaluation and inference always run whole traces. Our choice."""
+    """[steps] 0: a training episode runs a whole trace from its start to its end (Sec. IV-D).
+    N > 0: it runs a window of at most N steps from a random start in the trace (the human's state
+    there), for long traces. Evaluation and inference always run whole traces. Our choice."""
 
 
 @dataclass(frozen=True)
 class SACConfig:
-    """SAC-Lagrangian hyperparameters (paper Table III; the rest SAC-Lagrangian defaults, Ha et al. 2020)."""
+    """SAC-Lagrangian hyperparameters (paper Table III; the rest SAC-Lagrangian defaults, Ha
+    et al. 2020)."""
 
     actor_hidden: tuple[int, ...] = (128, 256, 128)
     """actor hidden units, three layers (Table III)."""
@@ -224,33 +237,37 @@ class SACConfig:
     update_every: int = 5
     """environment transitions between gradient updates (Table III)."""
     cost_threshold: float = 0.1
-    """constraint threshold b on the measured violation rate (Table III, Eq. 4), see violation_measure."""
+    """constraint threshold b on the measured violation rate (Table III, Eq. 4), see
+    violation_measure."""
     violation_measure: Literal["episode", "step"] = "episode"
     """what the multiplier's dual ascent measures per finished training episode, compared with b:
     "episode" is 1 when the episode had an avoidable violation (a step below omega after the headway
-    had been at or above omega, or a collision), else 0, so lambda settles where at most a share b of
-    episodes violate (a chance constraint, close to Eq. 4's bound on the expected cumulative cost);
-    "step" is the share of the episode's steps with an avoidable violation (lets an agent violate up to
-    b of the time). Steps before a too-close trace first recovers are excluded from both: they are
-    not the agent's doing, and would hold lambda at 1 for aggressive traces. They still cost 1 in the
-    cost critic, so the agent learns to recover fast. Our reading; the paper does not say."""
+    had been at or above omega, or a collision), else 0, so lambda settles where at most a share b
+    of episodes violate (a chance constraint, close to Eq. 4's bound on the expected cumulative
+    cost); "step" is the share of the episode's steps with an avoidable violation (lets an agent
+    violate up to b of the time). Steps before a too-close trace first recovers are excluded from
+    both: they are not the agent's doing, and would hold lambda at 1 for aggressive traces. They
+    still cost 1 in the cost critic, so the agent learns to recover fast. Our reading; the paper
+    does not say."""
     tau: float = 0.005
     """[-] soft target-network update rate (SAC defaults, Haarnoja et al. 2018; Ha et al. 2020)."""
     initial_alpha: float = 1.0
-    """[-] initial entropy temperature, tuned automatically from there (Haarnoja et al. 2018, CleanRL)."""
+    """[-] initial entropy temperature, tuned automatically from there (Haarnoja et al. 2018,
+    CleanRL)."""
     target_entropy: float = -1.0
     """[nats] entropy target of the temperature tuning: -dim(A) = -1 (Haarnoja et al. 2018)."""
     initial_lambda: float = 0.5
     """[-] initial normalised Lagrange multiplier lambda = sigmoid(logit) in (0, 1) (Roy et al. 2021
     start from an even weighting). Ego_DRL fixes lambda at 0 instead."""
     lambda_lr: float = 0.05
-    """[-] dual-ascent step on the multiplier logit per finished episode, times (measured violation - b)
-    (Roy et al. 2021 use gradient ascent on the logit; the step size is our choice)."""
+    """[-] dual-ascent step on the multiplier logit per finished episode, times (measured
+    violation - b) (Roy et al. 2021 use gradient ascent on the logit; the step size is our
+    choice)."""
     matmul_dtype: Literal["float32", "bfloat16"] = "float32"
     """precision of the networks' matmuls in an update (autocast; weights, losses and Adam stay
-    float32). "bfloat16" uses the CPU's AMX/AVX-512 BF16 units; at Table III's batch of 128 it measured
-    slower than float32 (oneDNN's fixed cost per small bf16 matmul and the casts outweigh the AMX
-    saving; benchmarks/bench_sac.py), hence float32. Not in the paper; our choice."""
+    float32). "bfloat16" uses the CPU's AMX/AVX-512 BF16 units; at Table III's batch of 128 it
+    measured slower than float32 (oneDNN's fixed cost per small bf16 matmul and the casts outweigh
+    the AMX saving; benchmarks/bench_sac.py), hence float32. Not in the paper; our choice."""
 
 
 @dataclass(frozen=True)
@@ -259,12 +276,15 @@ class AgentTrainingConfig:
     satisfactory and stable rewards are achieved")."""
 
     episodes: int = 3000
-    """[episodes] training episodes per agent, each on one random training trace (Sec. IV-D). Our choice."""
+    """[episodes] training episodes per agent, each on one random training trace (Sec. IV-D). Our
+    choice."""
     n_envs: int = 16
     """[traces] traces stepped in parallel by the batched environment during collection. Our choice;
-    Table III's "update every 5 transitions" is kept by doing n_envs / 5 updates per batched step."""
+    Table III's "update every 5 transitions" is kept by doing n_envs / 5 updates per batched
+    step."""
     eval_every: int = 100
-    """[episodes] evaluation on the validation traces every this many training episodes (Sec. IV-D)."""
+    """[episodes] evaluation on the validation traces every this many training episodes
+    (Sec. IV-D)."""
     checkpoint_every: int = 100
     """[episodes] a resumable checkpoint every this many training episodes. Our choice."""
     seed: int = 0
@@ -272,12 +292,13 @@ class AgentTrainingConfig:
     ego_drl_styles: tuple[str, ...] = STYLES
     """styles that also get the unconstrained Ego_DRL baseline (lambda = 0; Sec. IV-D)."""
     torch_threads: int = 1
-    """torch intra-op threads while training. Our choice: at the paper's small network sizes one thread
-    per agent is fastest (a second thread waits more than it helps, benchmarks/bench_sac.py)."""
+    """torch intra-op threads while training. Our choice: at the paper's small network sizes one
+    thread per agent is fastest (a second thread waits more than it helps,
+    benchmarks/bench_sac.py)."""
     workers: int = 0
     """[processes] agents trained side by side, each in its own process with torch_threads threads;
-    0 = one per CPU core (at most one per agent), 1 = one after the other in this process. Results do
-    not depend on it (each agent seeds itself). Our choice."""
+    0 = one per CPU core (at most one per agent), 1 = one after the other in this process. Results
+    do not depend on it (each agent seeds itself). Our choice."""
 
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;

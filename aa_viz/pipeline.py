@@ -1,5 +1,8 @@
-"""The whole pipeline in one call (`aa-viz demo`): ingest, classify, fit baselines, train regressors,
-train agents, evaluate, record and report into one run folder, each step timed and kept when done."""
+"""The whole pipeline in one call (`aa-viz demo`), and the bundled sample run the explorer opens.
+
+The steps ingest, classify, fit baselines, train regressors, train agents, evaluate, record and
+report into one run folder, each step timed and kept when done. `sample_run` ingests and classifies
+the bundled sample once into the user cache (`cache_home`)."""
 
 from __future__ import annotations
 
@@ -41,15 +44,17 @@ DEMO = "demo"
 """manifest command of the pipeline's own entries (its start, and its end with the step times)."""
 
 MIN_TRACES = 7
-"""fewest traces `max_traces` may keep: int(7 * 0.15) = 1 validation trace (splits.DEFAULT_FRACTIONS)."""
+"""fewest traces `max_traces` may keep: int(7 * 0.15) = 1 validation trace
+(splits.DEFAULT_FRACTIONS)."""
 
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """What `aa-viz demo` runs: source, profile, seed, and knobs from max_traces on that shrink it."""
+    """What `aa-viz demo` runs: source, profile, seed, and knobs from max_traces on that shrink
+    it."""
 
     source: str = "sample"
-    """dataset kind, one of aa_viz.ingest.SOURCES; the bundled OpenACC sample by default."""
+    """dataset kind, one of aa_viz.data.ingest.SOURCES; the bundled OpenACC sample by default."""
     path: str | None = None
     """file or folder to read (highd: the data/ folder); none for the sample."""
     profile: Profile = "quick"
@@ -59,17 +64,19 @@ class PipelineConfig:
     """seed of the trace split, the calibrations, the regressors and the agents."""
     max_traces: int = 0
     """[traces] keep only this many traces after ingest, evenly spread over the sorted trace ids
-    (0: all; else at least 7 = MIN_TRACES, so that the 15 % validation split holds a trace). Our choice,
-    for tests and trial runs on large data."""
+    (0: all; else at least 7 = MIN_TRACES, so that the 15 % validation split holds a trace). Our
+    choice, for tests and trial runs on large data."""
     regressor_epochs: int = 0
     """[epochs] cap on each regressor's training epochs (0: the profile's max_epochs)."""
     agent_episodes: int = 0
-    """[episodes] training episodes per agent (0: the profile's); exploration (half), evaluation (every
-    half), checkpoints, the action-limit curriculum and the parallel traces (a quarter) shrink to fit."""
+    """[episodes] training episodes per agent (0: the profile's); exploration (half), evaluation
+    (every half), checkpoints, the action-limit curriculum and the parallel traces (a quarter)
+    shrink to fit."""
     calibration_generations: int = 0
     """differential-evolution generations of each IDM-MAE / Gipps fit (0: CalibrationConfig's)."""
     record_traces: int = 5
-    """[traces] traces in recordings/rollouts.rrd, taken from each style in turn (RecordingConfig)."""
+    """[traces] traces in recordings/rollouts.rrd, taken from each style in turn
+    (RecordingConfig)."""
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -78,7 +85,8 @@ class PipelineConfig:
                 "is not a source",
                 f"use one of {', '.join(SOURCES)}",
             )
-        for name in ("max_traces", "regressor_epochs", "agent_episodes", "calibration_generations"):
+        counts = ("max_traces", "regressor_epochs", "agent_episodes", "calibration_generations")
+        for name in counts:
             if getattr(self, name) < 0:
                 raise OptionError(
                     f"option {name}", "must be >= 0", "give 0 for the profile's value or a count"
@@ -95,7 +103,8 @@ class PipelineConfig:
 
 @dataclass(frozen=True)
 class StepResult:
-    """One step's outcome: status is "done", "kept" (finished by an earlier, resumed run) or "skipped: why"."""
+    """One step's outcome: status is "done", "kept" (finished by an earlier, resumed run) or
+    "skipped: why"."""
 
     name: str
     status: str
@@ -112,13 +121,14 @@ class PipelineResult:
     seconds: float
 
 
-# --- the steps: each writes its artefacts atomically, records its manifest entry, returns outputs ---
+# --- the steps: each writes its artefacts atomically, records its manifest entry, returns outputs
 Step = Callable[[Run, PipelineConfig, bool, bool], list[str]]
 """(run, config, progress, resume) -> the step's outputs, relative to the run folder."""
 
 
 def _subset(run: Run, max_traces: int) -> None:
-    """Keep `max_traces` traces of `following`, evenly spread over the sorted ids (tracks stay whole)."""
+    """Keep `max_traces` traces of `following`, evenly spread over the sorted ids (tracks stay
+    whole)."""
     ids = run.scan("following").select(pl.col("trace_id").unique().sort()).collect()["trace_id"]
     keep = ids.gather_every(max(1, ids.len() // max_traces)).head(max_traces)
     following = run.read("following").filter(pl.col("trace_id").is_in(keep.implode()))
@@ -174,9 +184,9 @@ def step_train_regressors(run: Run, cfg: PipelineConfig, progress: bool, resume:
 
 def agent_configs(cfg: PipelineConfig) -> tuple:
     """(SACConfig, EnvConfig, AgentTrainingConfig) of the profile with the seed and, when set, the
-    episode cap n, under which each of these takes the smaller of the profile's value and: n // 2 random
-    episodes, curriculum from episode n // 2 over n // 4, evaluation every n // 2, checkpoints every n,
-    n // 4 parallel traces (so that episodes finish in several rounds)."""
+    episode cap n, under which each of these takes the smaller of the profile's value and: n // 2
+    random episodes, curriculum from episode n // 2 over n // 4, evaluation every n // 2,
+    checkpoints every n, n // 4 parallel traces (so that episodes finish in several rounds)."""
     sac, env, train = AGENT_PROFILES[cfg.profile]
     train = dataclasses.replace(train, seed=cfg.seed)
     n = cfg.agent_episodes
@@ -239,7 +249,7 @@ STEPS: tuple[tuple[str, Step], ...] = (
 REPORT = "report"
 
 
-# --- running them ---------------------------------------------------------------------------------
+# --- running them ---------------------------------------------------------------------------
 def prepare(out: Path, resume: bool) -> Run:
     """The run folder: kept as it is with `resume`; an earlier demo's folder is emptied; any other
     non-empty folder is refused (the demo never deletes what it did not write)."""
@@ -279,10 +289,11 @@ def run_pipeline(
     resume: bool = False,
     progress: bool = True,
 ) -> PipelineResult:
-    """Run every step of STEPS, then `report(run)` (e.g. gallery.report.build; None skips it), into
-    `out`, printing a line per step with its wall time to stderr when `progress`. Each step records
-    its manifest entry once its artefacts are written, so an interrupted run keeps finished steps;
-    with `resume` those are kept and skipped, and agents continue from their checkpoints."""
+    """Run every step of STEPS, then `report(run)` (e.g. gallery.build_report.build; None skips
+    it), into `out`, printing a line per step with its wall time to stderr when `progress`. Each
+    step records its manifest entry once its artefacts are written, so an interrupted run keeps
+    finished steps; with `resume` those are kept and skipped, and agents continue from their
+    checkpoints."""
     start = time.perf_counter()
     run = prepare(Path(out), resume)
     finished = (

@@ -125,7 +125,8 @@ class Run:
 
     # --- other artefacts -----------------------------------------------------------------
     def table_sizes(self) -> pl.DataFrame:
-        """One row per Parquet table in the run: table, rows, traces (distinct trace_id, or null)."""
+        """One row per Parquet table in the run: table, rows, traces (distinct trace_id, or
+        null)."""
         rows = []
         for path in sorted(self.path.glob("*.parquet")):
             frame = pl.scan_parquet(path)
@@ -146,7 +147,8 @@ class Run:
     def write_figure(
         self, fig: Any, name: str, formats: tuple[str, ...] = ("png", "pdf")
     ) -> list[Path]:
-        """Save a matplotlib figure as `figures/<name>.<fmt>` (atomically, each format) and close it."""
+        """Save a matplotlib figure as `figures/<name>.<fmt>` (atomically, each format) and close
+        it."""
         import matplotlib.pyplot as plt
 
         paths = []
@@ -197,7 +199,8 @@ class Run:
         self.write_json(MANIFEST, manifest)
 
     def attribution(self) -> str | None:
-        """The data attribution recorded by ingest, which must travel with the data and its results."""
+        """The data attribution recorded by ingest, which must travel with the data and its
+        results."""
         return step_attribution(self.last_step("ingest") or {})
 
     def last_step(self, command: str) -> dict[str, Any] | None:

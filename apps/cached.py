@@ -1,5 +1,7 @@
-"""Streamlit cache wrappers around `aa_viz.sinks.explorer` for the explorer's pages, keyed on the run
-path, the tags file's modification time and frozen configs; `warm` fills them before serving."""
+"""Streamlit cache wrappers around `aa_viz.sinks.explorer` for the explorer's pages.
+
+They are keyed on the run path, the tags file's modification time and frozen configs; `warm`
+fills them before serving."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Altair charts of the explorer's Traces page, drawn from small tables (never raw rows), in the one
-style palette of `aa_viz.palette` so a style has the same colour on every page."""
+style palette of `aa_viz.sinks.palette` so a style has the same colour on every page."""
 
 from __future__ import annotations
 

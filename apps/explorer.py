@@ -1,5 +1,7 @@
-"""Streamlit entry point of the style explorer (`aa-viz app [RUN]`): picks the run folder (the
-`--run` argument, the sidebar, or the bundled sample) and routes to the Styles, Traces and Data pages."""
+"""Streamlit entry point of the style explorer (`aa-viz app [RUN]`): picks the run folder and
+routes to the Styles, Traces and Data pages.
+
+The run folder is the `--run` argument, the sidebar's, or the bundled sample."""
 
 from __future__ import annotations
 

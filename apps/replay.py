@@ -1,5 +1,7 @@
-"""viser 3D replay of a scene written by `aa-viz replay` (a rollout or a dataset window): road,
-lanes, a box per vehicle and controller, a timeline slider, play/pause, speed and a group selector."""
+"""viser 3D replay of a scene written by `aa-viz replay` (a rollout or a dataset window).
+
+Road, lanes, a box per vehicle and controller, a timeline slider, play/pause, speed and a group
+selector."""
 
 from __future__ import annotations
 
@@ -21,7 +23,8 @@ HOST = "127.0.0.1"
 
 
 def world(x: np.ndarray, y: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """Scene metres to viser world [.., 3]: x along the road, image y (down) flipped to +y left, z up."""
+    """Scene metres to viser world [.., 3]: x along the road, image y (down) flipped to +y left,
+    z up."""
     return np.stack([x, -y, height / 2], axis=-1)
 
 

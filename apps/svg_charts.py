@@ -1,5 +1,5 @@
-"""The Styles page's charts as inline SVG built from its small binned tables: no chart library to
-fetch and compile in the browser (Vega's ~0.8 MB chunk took ~1.4 s of a fresh first render)."""
+"""The Styles page's charts as inline SVG built from its small binned tables, so that the browser
+fetches and compiles no chart library for the page's first render."""
 
 from __future__ import annotations
 
@@ -112,8 +112,8 @@ def _svg(frame: Frame, parts: list[str], title: str) -> str:
 def pdf_svg(
     pdf: pl.DataFrame, modes: dict[str, float], x_title: str, frame: Frame = Frame()
 ) -> str:
-    """Overlaid per-style PDFs (style, bin_left, bin_right, density) as steps, dotted at each style's
-    mode, x limited to aa_viz.styles.pdf_support (as the report's figure)."""
+    """Overlaid per-style PDFs (style, bin_left, bin_right, density) as steps, dotted at each
+    style's mode, x limited to aa_viz.styles.statistics.pdf_support (as the report's figure)."""
     limits = pdf_support(pdf)
     if limits is None:
         return _svg(frame, _axes(frame, [], [], x_title, "PDF"), f"{x_title}: no data")
@@ -140,20 +140,22 @@ def pdf_svg(
             ]
         color = STYLE_COLORS[style]
         parts.append(
-            f'<polyline points="{" ".join(points)}" fill="none" stroke="{color}" stroke-width="1.8"/>'
+            f'<polyline points="{" ".join(points)}" fill="none" stroke="{color}" '
+            'stroke-width="1.8"/>'
         )
         if (mode := modes.get(style)) is not None and lo <= mode <= hi:
             px = frame.x(mode, lo, hi)
             parts.append(
-                f'<line x1="{px:.1f}" y1="{frame.top}" x2="{px:.1f}" y2="{frame.height - frame.bottom}" '
+                f'<line x1="{px:.1f}" y1="{frame.top}" '
+                f'x2="{px:.1f}" y2="{frame.height - frame.bottom}" '
                 f'stroke="{color}" stroke-dasharray="2 3"/>'
             )
     return _svg(frame, parts + _legend(frame, shown), f"{x_title}: PDF per style")
 
 
 def shares_svg(summary: pl.DataFrame, frame: Frame = Frame(width=420, height=240)) -> str:
-    """Grouped bars: the share of each style's actions that brake (a < 0) and that accelerate (no bar
-    for a style without actions, whose shares are null)."""
+    """Grouped bars: the share of each style's actions that brake (a < 0) and that accelerate (no
+    bar for a style without actions, whose shares are null)."""
     rows = {r["style"]: r for r in summary.iter_rows(named=True)}
     shown = [s for s in STYLES if s in rows]
     values = [

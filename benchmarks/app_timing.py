@@ -1,15 +1,18 @@
 """Benchmark of the Streamlit explorer at highD scale: first full render and filter-change times
-with 3 M synthetic tagged rows, measured in headless Chromium; the ratio printed last compares a
-filter change against the same change after Streamlit's caches are cleared (an app without caching).
+with 3 M synthetic tagged rows, measured in headless Chromium.
+
+The ratio printed last compares a filter change against the same change after Streamlit's caches
+are cleared (an app without caching).
 
 The server is started as `aa-viz app RUN` starts it (apps/serve.py: imports and the Styles page's
 caches before serving); "server start" is from launch until it answers its health check. The
 first full render is from navigating a fresh browser to the served page until the caption, the
 three charts, the per-style table, the metrics and the sidebar filters are drawn and the script has
 finished; it is measured on --repeat freshly started servers (median, then each), with the
-stages inside it.
+stages inside it. The browser harness is tests/browser.py of this checkout.
 
-Usage: .venv/bin/python benchmarks/app_timing.py [--rows N] [--traces K] [--keep DIR] [--repeat R]"""
+Usage: .venv/bin/python benchmarks/app_timing.py [--rows N] [--traces K] [--keep DIR]
+[--repeat R]"""
 
 from __future__ import annotations
 
@@ -27,7 +30,12 @@ import polars as pl
 from aa_viz.runs import Run
 from aa_viz.styles.classify import label_traces
 from data_adapters.schema import FOLLOWING, TAG_COLUMNS, conform
-from tests.browser import chromium_page, explorer_server, wait_charts, wait_idle
+
+# The browser harness is not installed with the package: import it from this checkout.
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+from tests.browser import chromium_page, explorer_server, wait_charts, wait_idle  # noqa: E402
 
 DT = 0.08
 TABLE = '[data-testid="stMarkdownContainer"] table'
@@ -174,7 +182,8 @@ def warm_up_line(log: Path) -> str:
 
 
 def measure_first(run: Path, log: Path) -> tuple[float, dict[str, float], str]:
-    """Server start [s], first-render stages [s] and the warm-up line, on a fresh server and browser."""
+    """Server start [s], first-render stages [s] and the warm-up line, on a fresh server and
+    browser."""
     start = time.perf_counter()
     with explorer_server(run, log) as url:
         started = time.perf_counter() - start
@@ -207,7 +216,8 @@ def measure_changes(run: Path, log: Path) -> dict[str, float]:
 
 
 def report_first(results: list[tuple[float, dict[str, float], str]]) -> None:
-    """Print server start, its warm-up and the first-render stages: median over the repeats, and each."""
+    """Print server start, its warm-up and the first-render stages: median over the repeats, and
+    each."""
 
     def line(name: str, values: list[float]) -> None:
         each = " ".join(f"{v:.2f}" for v in values)

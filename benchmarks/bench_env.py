@@ -1,8 +1,14 @@
-"""Environment steps per second: the batched torch environment stepping N traces at once against the
-gymnasium single-trace environment (the same step code with N = 1), both with a paper-size regressor."""
+"""Environment steps per second: the batched torch environment stepping N traces at once against
+the gymnasium single-trace environment (the same step code with N = 1).
+
+Both use a paper-size regressor; the ratio is printed last.
+
+Usage: .venv/bin/python benchmarks/bench_env.py"""
 
 from __future__ import annotations
 
+import argparse
+import sys
 import time
 
 import numpy as np
@@ -18,7 +24,8 @@ N_ENVS, BATCHED_STEPS, GYM_STEPS = 256, 200, 3000
 
 
 def regressor() -> Regressor:
-    """An untrained regressor of Table I's normal-style size (its cost per call is what matters here)."""
+    """An untrained regressor of Table I's normal-style size (its cost per call is what matters
+    here)."""
     return Regressor(
         REGRESSOR_PRESETS["normal"], torch.zeros(len(FEATURES)), torch.ones(len(FEATURES))
     )
@@ -46,7 +53,8 @@ def batched_steps_per_second(env: BatchedCarFollowingEnv) -> float:
     return BATCHED_STEPS * env.n / (time.perf_counter() - start)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args(argv)
     torch.manual_seed(0)
     tags, _ = idm_tags(n_traces=60, steps=250)
     traces, model = batch_traces(tags), regressor()
@@ -61,4 +69,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -1,7 +1,9 @@
 """Benchmark of ingest: raw highD-format CSV (synthetic, full highD scale by default) to
-following.parquet with the library, against a pandas reference written the way the official highD
-tools read data (pandas.read_csv, then a per-track groupby). Each side runs in its own child process
-so its time and peak RSS are its own. Prints the figures, then the ratio pandas / ours last.
+following.parquet with the library, against a pandas reference.
+
+The reference reads data the way the official highD tools do (pandas.read_csv, then a per-track
+groupby). Each side runs in its own child process so its time and peak RSS are its own. Prints the
+figures, then the ratio pandas / ours last.
 
     .venv/bin/python benchmarks/bench_ingest.py                      # 60 recordings, ~13 M rows
     .venv/bin/python benchmarks/bench_ingest.py --recordings 2 --scale 0.2   # a quick run
@@ -219,7 +221,8 @@ def main() -> None:
     mb = sum(p.stat().st_size for p in csv) / 1e6
     rows = sum(1 for p in folder.glob("*_tracks.csv") for _ in open(p, "rb")) - args.recordings
     print(
-        f"synthetic highD: {args.recordings} recordings, {rows / 1e6:.2f} M track rows, {mb:.0f} MB CSV "
+        f"synthetic highD: {args.recordings} recordings, {rows / 1e6:.2f} M track rows, "
+        f"{mb:.0f} MB CSV "
         f"({f'generated in {gen_s:.0f} s' if gen_s else 'cached'}; {folder})"
     )
     sides = [s for s in ("ours", "pandas", "ingest") if not (s == "ingest" and args.no_ingest)]
@@ -231,7 +234,8 @@ def main() -> None:
     for side in sides:  # each line as soon as its side is done
         r = results[side] = measure(side, folder)
         print(
-            f"{SIDES[side]:60s} {r['seconds']:7.1f} {r['cpu_seconds']:7.1f} {mb / r['seconds']:6.1f} "
+            f"{SIDES[side]:60s} {r['seconds']:7.1f} {r['cpu_seconds']:7.1f} "
+            f"{mb / r['seconds']:6.1f} "
             f"{r['peak_rss_mb']:11.0f} {r['rows']:9d} {r['traces']:6d}",
             flush=True,
         )

@@ -1,6 +1,8 @@
 """Benchmark of the OpenACC reader: files/s and samples/s of data_adapters.openacc.read on the
-shared ZalaZONE subset, and the vectorised Savitzky–Golay derivative against scipy's savgol_filter
-called once per contiguous run (the usual way); the derivative ratio is printed last.
+shared ZalaZONE subset, and its vectorised Savitzky–Golay derivative against scipy's.
+
+scipy's savgol_filter is called once per contiguous run (the usual way); the derivative ratio is
+printed last.
 
 Usage: .venv/bin/python benchmarks/bench_openacc.py [--src DIR] [--repeat K] [--runs N]"""
 
@@ -33,7 +35,8 @@ def best_of(repeat: int, fn) -> float:
 def per_run_scipy(
     values: np.ndarray, runs: np.ndarray, window: int, order: int, dt: float
 ) -> np.ndarray:
-    """Reference: scipy.signal.savgol_filter(deriv=1, mode="interp") on each run in a Python loop."""
+    """Reference: scipy.signal.savgol_filter(deriv=1, mode="interp") on each run in a Python
+    loop."""
     out = np.full(len(values), np.nan)
     bounds = np.flatnonzero(np.r_[True, runs[1:] != runs[:-1], True])
     for lo, hi in itertools.pairwise(bounds):

@@ -1,8 +1,10 @@
-"""Predictor benchmarks on CPU: DNN regressor training samples/s and inference rows/s (Table I
-"normal" network), IDM-MAE calibration time on 1 M rows, and closed-loop rollout steps/s batched
-over all test traces against a per-trace Python loop (same IDM, same Eq. 12; the ratio is printed
-last). Times are CPU seconds of this process (one thread), so other work on a shared machine does not
-count against it.
+"""Predictor benchmarks on CPU: DNN regressor training and inference, IDM-MAE calibration, and
+batched closed-loop rollouts against a per-trace Python loop.
+
+The regressor is Table I's "normal" network (training samples/s, inference rows/s); the
+calibration runs on 1 M rows; the rollout steps/s are batched over all test traces against the
+loop (same IDM, same Eq. 12; the ratio is printed last). Times are CPU seconds of this process
+(one thread), so other work on a shared machine does not count against it.
 
 Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_predictors.py [--rows 1000000]"""
 
@@ -30,7 +32,8 @@ DT = 0.08
 
 
 def python_loop_trace(lead_x, lead_v, ego_x, ego_v, length, p: IDMParams) -> list[float]:
-    """One trace, plain Python floats: IDM (the same formula as aa_viz.models.idm) then Eq. 12."""
+    """One trace, plain Python floats: IDM (the same formula as aa_viz.predictors.idm) then
+    Eq. 12."""
     gaps = []
     for k in range(len(lead_x)):
         gap = lead_x[k] - ego_x - length
@@ -59,7 +62,8 @@ def bench_regressor(tags: pl.DataFrame) -> None:
     model, _ = train_regressor(rows, cfg, style="normal", progress=False)
     seconds = time.process_time() - start
     print(
-        f"regressor training (256-256-128, batch 64): {model.meta['rows']['train'] / seconds:,.0f} samples/s"
+        "regressor training (256-256-128, batch 64): "
+        f"{model.meta['rows']['train'] / seconds:,.0f} samples/s"
     )
     x = torch.from_numpy(feature_matrix(tags.drop_nulls().head(500_000)))
     model = Regressor(cfg, x.mean(0), x.std(0)).eval()
@@ -72,7 +76,7 @@ def bench_regressor(tags: pl.DataFrame) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rows", type=int, default=1_000_000)
     args = parser.parse_args()
     print(f"torch threads: {torch.get_num_threads()}")
@@ -89,7 +93,8 @@ def main() -> None:
     start = time.process_time()
     cal = fit_open_loop("idm", tags, CalibrationConfig(), progress=False)
     print(
-        f"IDM-MAE calibration on {cal.n:,} rows: {time.process_time() - start:.1f} s (MAE {cal.loss:.4f} m/s^2, noise floor 0.0798; {cal.params})"
+        f"IDM-MAE calibration on {cal.n:,} rows: {time.process_time() - start:.1f} s "
+        f"(MAE {cal.loss:.4f} m/s^2, noise floor 0.0798; {cal.params})"
     )
 
     splits = split_traces(tags["trace_id"].unique())
@@ -120,7 +125,8 @@ def main() -> None:
     np.testing.assert_allclose(np.array(loop_gaps), track["gap"][:n_loop].numpy(), atol=1e-6)
     print(f"closed-loop rollout, batched over all {batch.n} test traces: {batched:,.0f} steps/s")
     print(
-        f"closed-loop rollout, per-trace Python loop ({n_loop} traces, same trajectories): {looped:,.0f} steps/s"
+        f"closed-loop rollout, per-trace Python loop ({n_loop} traces, same trajectories): "
+        f"{looped:,.0f} steps/s"
     )
     print(f"{batched / looped:.1f}x")
 

@@ -1,6 +1,8 @@
-"""Benchmark of `aa_viz.recording.record_rollouts`: time and file size to record 100 traces x 7
-controllers, and whole-series `send_columns` against row-by-row `rr.log` of the same content (the
-ratio printed last; row-by-row is measured on --compare traces to keep the run short).
+"""Benchmark of `aa_viz.sinks.rollout_recording.record_rollouts`: time and file size to record
+100 traces x 7 controllers, and whole-series `send_columns` against row-by-row `rr.log`.
+
+Both write the same content; the ratio is printed last, and row-by-row is measured on --compare
+traces to keep the run short.
 
 Usage: .venv/bin/python benchmarks/bench_record.py [--traces 100] [--steps 250] [--compare 10]"""
 
@@ -137,7 +139,7 @@ def timed(fn, *args) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--traces", type=int, default=100)
     parser.add_argument(
         "--steps", type=int, default=250, help="steps per rollout (250 x 0.08 s = 20 s)"
@@ -150,14 +152,14 @@ def main() -> None:
     ids = rollouts["trace_id"].unique(maintain_order=True).to_list()
     lengths = pl.DataFrame({"trace_id": ids, "ego_length": 4.0, "lead_length": 5.0})
     with tempfile.TemporaryDirectory() as tmp:
-        record_rollouts(
-            rollouts, lengths, ids[:1], Path(tmp) / "warm-up.rrd", key="bench"
-        )  # one-time imports
+        # A first, small recording pays the one-time imports outside the measurement.
+        record_rollouts(rollouts, lengths, ids[:1], Path(tmp) / "warm-up.rrd", key="bench")
         full = Path(tmp) / "full.rrd"
         seconds = timed(lambda: record_rollouts(rollouts, lengths, ids, full, key="bench"))
         print(
-            f"record_rollouts: {args.traces} traces x {len(CONTROLLERS)} controllers x {args.steps} steps "
-            f"({rollouts.height:,} rollout rows): {seconds:.2f} s, {full.stat().st_size / 2**20:.1f} MiB"
+            f"record_rollouts: {args.traces} traces x {len(CONTROLLERS)} controllers "
+            f"x {args.steps} steps ({rollouts.height:,} rollout rows): {seconds:.2f} s, "
+            f"{full.stat().st_size / 2**20:.1f} MiB"
         )
         part = ids[: args.compare]
         columns = timed(
@@ -166,7 +168,8 @@ def main() -> None:
         rows = timed(record_row_by_row, rollouts, lengths, part, Path(tmp) / "r.rrd")
         print(
             f"same content, {len(part)} traces: send_columns {columns:.2f} s "
-            f"({(Path(tmp) / 'c.rrd').stat().st_size / 2**20:.1f} MiB), row-by-row rr.log {rows:.2f} s "
+            f"({(Path(tmp) / 'c.rrd').stat().st_size / 2**20:.1f} MiB), "
+            f"row-by-row rr.log {rows:.2f} s "
             f"({(Path(tmp) / 'r.rrd').stat().st_size / 2**20:.1f} MiB)"
         )
         print(f"send_columns speed-up over row-by-row logging: {rows / columns:.1f}x")

@@ -1,10 +1,16 @@
-"""SAC-Lagrangian updates per CPU-second at Table III sizes: plain eager PyTorch (CleanRL-style: separate
-critic MLPs, four Adams, autograd) against ours (critic ensemble, hand-written gradients, fused Adam)."""
+"""SAC-Lagrangian updates per CPU-second at Table III sizes: plain eager PyTorch against ours.
+
+Plain is CleanRL-style (separate critic MLPs, four Adams, autograd); ours has a critic ensemble,
+hand-written gradients and a fused Adam. The ratio is printed last.
+
+Usage: .venv/bin/python benchmarks/bench_sac.py"""
 
 from __future__ import annotations
 
+import argparse
 import copy
 import statistics
+import sys
 import time
 
 import torch
@@ -19,7 +25,8 @@ OBS_DIM, BATCH, UPDATES, WARMUP, REPEATS, THREADS = 6, 128, 200, 20, 5, 1
 
 
 class PlainSACLagrangian:
-    """The baseline: CleanRL-style SAC with a cost critic and a sigmoid multiplier, nothing fused."""
+    """The baseline: CleanRL-style SAC with a cost critic and a sigmoid multiplier, nothing
+    fused."""
 
     def __init__(self, cfg: SACConfig = SACConfig()) -> None:
         self.cfg = cfg
@@ -86,7 +93,8 @@ def filled_buffer(n: int = 20_000) -> ReplayBuffer:
 
 
 def updates_per_second(agent, buf: ReplayBuffer) -> float:
-    """Updates per CPU-second of this process (the machine is shared: wall time would count others' jobs)."""
+    """Updates per CPU-second of this process (the machine is shared: wall time would count
+    others' jobs)."""
     for _ in range(WARMUP):
         agent.update(buf.sample(BATCH))
     start = time.process_time()
@@ -95,7 +103,8 @@ def updates_per_second(agent, buf: ReplayBuffer) -> float:
     return UPDATES / (time.process_time() - start)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args(argv)
     torch.set_num_threads(THREADS)
     torch.manual_seed(0)
     buf = filled_buffer()
@@ -109,14 +118,14 @@ def main() -> None:
         for name, make in makers.items():
             rates[name].append(updates_per_second(make(), buf))
     print(
-        f"torch threads: {torch.get_num_threads()}, batch {BATCH}, {UPDATES} updates per measurement, "
+        f"torch threads: {torch.get_num_threads()}, batch {BATCH}, "
+        f"{UPDATES} updates per measurement, "
         f"median of {REPEATS} interleaved repetitions, updates per CPU-second"
     )
     median = {name: statistics.median(r) for name, r in rates.items()}
     for name, rate in median.items():
-        print(
-            f"{name:28s} {rate:8.1f} updates/s   (all: {', '.join(f'{r:.0f}' for r in rates[name])})"
-        )
+        each = ", ".join(f"{r:.0f}" for r in rates[name])
+        print(f"{name:28s} {rate:8.1f} updates/s   (all: {each})")
     default = SACConfig().matmul_dtype
     ours = median["aa_viz, bfloat16 matmuls" if default == "bfloat16" else "aa_viz, float32"]
     print(f"default SACConfig (matmul_dtype={default}) against plain eager:")
@@ -124,4 +133,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -31,7 +31,8 @@ def synthetic_inputs(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def reference_classify(df: pd.DataFrame, cfg: StylesConfig) -> pd.DataFrame:
-    """The same tree as a competent pandas user writes it: np.select per level, then lookup tables."""
+    """The same tree as a competent pandas user writes it: np.select per level, then lookup
+    tables."""
     h, nu = df["headway"].to_numpy(), df["rel_v"].to_numpy()
     d = df["lead_a"].to_numpy() - df["ego_a"].to_numpy()
     nu_after = nu + cfg.horizon * d
@@ -104,10 +105,12 @@ def main(argv: list[str] | None = None) -> None:
     for style in STYLES:
         print(f"  {style:<12} tags {int(tags[f'is_{style}'].sum()):>11,}")
     print(
-        f"aa_viz.styles.classify (polars): {t_polars:.3f} s  {args.rows / t_polars / 1e6:.1f} M rows/s"
+        f"aa_viz.styles.classify (polars): {t_polars:.3f} s  "
+        f"{args.rows / t_polars / 1e6:.1f} M rows/s"
     )
     print(
-        f"numpy/pandas reference:          {t_pandas:.3f} s  {args.rows / t_pandas / 1e6:.1f} M rows/s"
+        f"numpy/pandas reference:          {t_pandas:.3f} s  "
+        f"{args.rows / t_pandas / 1e6:.1f} M rows/s"
     )
     print(f"{t_pandas / t_polars:.1f}x")
 

@@ -3,9 +3,16 @@ The CLI prints them on one line and exits with code 2."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import polars as pl
+
 
 class InputError(Exception):
-    """Base of every error a user can cause. `where` names the file/column/row/option; `fix` says what to do."""
+    """Base of every error a user can cause. `where` names the file/column/row/option; `fix` says
+    what to do."""
 
     def __init__(self, where: str, problem: str, fix: str) -> None:
         self.where = where
@@ -47,3 +54,15 @@ class EmptySelectionError(InputError):
 
 class OptionError(InputError):
     """A command-line option or config value is invalid."""
+
+
+def raise_first(
+    frame: pl.DataFrame,
+    bad: pl.Expr | pl.Series,
+    error: Callable[[dict[str, Any]], InputError],
+) -> None:
+    """Raise `error(row)` for the first row of `frame` (a dict of its values) where `bad` holds;
+    return when no row does. Shared by the readers that name a bad row's file, column and line."""
+    mask = frame.select(bad).to_series()
+    if mask.any():
+        raise error(frame.filter(mask).row(0, named=True))

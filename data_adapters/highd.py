@@ -19,8 +19,10 @@ from data_adapters.errors import (
     MissingColumnError,
     MissingFileError,
     TimeOrderError,
+    raise_first,
 )
 from data_adapters.schema import TRACKS
+from data_adapters.segments import new_segment
 
 ATTRIBUTION = (
     "highD dataset (Krajewski et al. 2018, https://www.highd-dataset.com), "
@@ -157,7 +159,8 @@ def recording_files(path: str | Path, rec: str) -> dict[str, Path]:
             raise MissingFileError(
                 str(file),
                 f"missing (every XX_tracks.csv needs its {rec}_{kind}.csv beside it)",
-                "copy the complete highD recording (tracks, tracksMeta, recordingMeta) into the folder",
+                "copy the complete highD recording (tracks, tracksMeta, recordingMeta) into the "
+                "folder",
             )
     return files
 
@@ -220,7 +223,8 @@ def _bad_value(
             return DtypeError(
                 f"{file}: column {name!r}, line {line}",
                 f"value {value!r} is not {expected[name]}",
-                "fix or remove that row; highD files hold numbers only, except class and the meta text",
+                "fix or remove that row; highD files hold numbers only, except class and the meta "
+                "text",
             )
     return DtypeError(
         str(file),
@@ -259,12 +263,14 @@ def _check_filled(
         count = frame.select(bad(name).sum()).item()
         if not count:  # the sum overflowed: every value is finite
             continue
-        row = frame.filter(bad(name)).row(0, named=True)
-        value = row[name]
-        raise InvalidValueError(
-            f"{files[row.get('rec', 0)]}: column {name!r}, line {row['line']}",
-            f"{'is empty' if value is None else f'is {value}'} ({count} such rows)",
-            "remove or repair those rows; every value must be a finite number",
+        raise_first(
+            frame,
+            bad(name),
+            lambda row, name=name, count=count: InvalidValueError(
+                f"{files[row.get('rec', 0)]}: column {name!r}, line {row['line']}",
+                f"{'is empty' if row[name] is None else f'is {row[name]}'} ({count} such rows)",
+                "remove or repair those rows; every value must be a finite number",
+            ),
         )
 
 
@@ -295,20 +301,24 @@ def read_meta(path: str | Path, recordings: list[str] | None = None) -> pl.DataF
         file = recording_files(path, rec)["tracksMeta"]
         meta = _collect_file(file, TRACKS_META_CSV)
         _check_filled(meta, [file], ("id", "class", "drivingDirection"), ())
-        wrong = meta.filter(~pl.col("drivingDirection").is_in([1, 2]))
-        if wrong.height:
-            raise InvalidValueError(
-                f"{file}: column 'drivingDirection', line {wrong['line'][0]}",
-                f"is {wrong['drivingDirection'][0]}, expected 1 (toward -x) or 2 (toward +x)",
+        raise_first(
+            meta,
+            ~pl.col("drivingDirection").is_in([1, 2]),
+            lambda row, file=file: InvalidValueError(
+                f"{file}: column 'drivingDirection', line {row['line']}",
+                f"is {row['drivingDirection']}, expected 1 (toward -x) or 2 (toward +x)",
                 "copy the recording's original tracksMeta file",
-            )
-        dup = meta.filter(pl.col("id").is_duplicated())
-        if dup.height:
-            raise DuplicateKeyError(
-                f"{file}: column 'id', line {dup['line'][0]}",
-                f"vehicle {dup['id'][0]} is listed more than once",
+            ),
+        )
+        raise_first(
+            meta,
+            pl.col("id").is_duplicated(),
+            lambda row, file=file: DuplicateKeyError(
+                f"{file}: column 'id', line {row['line']}",
+                f"vehicle {row['id']} is listed more than once",
                 "keep one row per vehicle id",
-            )
+            ),
+        )
         frames.append(meta.drop("line").with_columns(recording_id=pl.lit(rec)))
     return pl.concat(frames).join(rates, on="recording_id", how="left")
 
@@ -333,17 +343,15 @@ def _load_raw(path: str | Path, recs: list[str], columns: tuple[str, ...]) -> pl
         ) from err
 
 
-def _runs(raw: pl.DataFrame) -> pl.Series:
-    """Flags of the rows that start a run of one vehicle's rows (highD: one run per vehicle)."""
-    return raw.select(
-        pl.col("rec").ne_missing(pl.col("rec").shift(1))
-        | pl.col("id").ne_missing(pl.col("id").shift(1))
-    ).to_series()
+def _segment_starts(raw: pl.DataFrame) -> pl.Series:
+    """Flags of the rows that start a segment of one vehicle's rows (highD: one segment per
+    vehicle)."""
+    return raw.select(new_segment("rec", "id")).to_series()
 
 
 def _vehicles(raw: pl.DataFrame, starts: pl.Series, meta: pl.DataFrame) -> pl.DataFrame:
-    """One row per run of one vehicle's rows: rec, id, line (the run's first), and the meta
-    columns the tracks need (null where the vehicle has no tracksMeta row)."""
+    """One row per segment of one vehicle's rows: rec, id, line (the segment's first), and the
+    meta columns the tracks need (null where the vehicle has no tracksMeta row)."""
     meta = meta.select(
         rec="recording_index",
         id="id",
@@ -352,8 +360,8 @@ def _vehicles(raw: pl.DataFrame, starts: pl.Series, meta: pl.DataFrame) -> pl.Da
         direction="drivingDirection",
         frame_rate="frameRate",
     )
-    runs = raw.select("rec", "id", "line").filter(starts)
-    return runs.join(meta, on=["rec", "id"], how="left", maintain_order="left")
+    segments = raw.select("rec", "id", "line").filter(starts)
+    return segments.join(meta, on=["rec", "id"], how="left", maintain_order="left")
 
 
 def _order_checks(raw: pl.DataFrame, vehicles: pl.DataFrame) -> tuple[pl.Expr, pl.Expr]:
@@ -397,25 +405,31 @@ def _check_tracks(
         ),
     ):
         if flag:
-            row = raw.filter(expr).row(0, named=True)
-            raise cls(
-                f"{files[row['rec']]}: line {row['line']} (id {row['id']}, frame {row['frame']})",
-                problem,
-                fix,
+            raise_first(
+                raw,
+                expr,
+                lambda row, cls=cls, problem=problem, fix=fix: cls(
+                    f"{files[row['rec']]}: line {row['line']} (id {row['id']}, "
+                    f"frame {row['frame']})",
+                    problem,
+                    fix,
+                ),
             )
-    orphans = vehicles.filter(pl.col("recording_id").is_null())
-    if orphans.height:
-        row = orphans.row(0, named=True)
-        raise InvalidValueError(
+    raise_first(
+        vehicles,
+        pl.col("recording_id").is_null(),
+        lambda row: InvalidValueError(
             f"{files[row['rec']]}: column 'id', line {row['line']}",
             f"vehicle {row['id']} has no row in its tracksMeta file",
             "use the tracksMeta file that belongs to this tracks file",
-        )
+        ),
+    )
 
 
 def _repeated(values: pl.Series, lengths: np.ndarray) -> pl.Expr:
-    """A column holding each run's value (one per run, no nulls) over its `lengths` rows."""
-    if values.dtype == pl.String:  # repeat the run index (numpy), gather the strings once
+    """A column holding each segment's value (one per segment, no nulls) over its `lengths`
+    rows."""
+    if values.dtype == pl.String:  # repeat the segment index (numpy), gather the strings once
         return pl.lit(values.gather(np.repeat(np.arange(values.len(), dtype=np.uint32), lengths)))
     return pl.lit(pl.Series(np.repeat(values.to_numpy(), lengths), dtype=values.dtype))
 
@@ -423,7 +437,7 @@ def _repeated(values: pl.Series, lengths: np.ndarray) -> pl.Expr:
 def _to_tracks(raw: pl.DataFrame, starts: pl.Series, vehicles: pl.DataFrame) -> pl.DataFrame:
     """Bounding box -> centre, length, width; drivingDirection 1 rotated by 180 degrees (x and y
     negated, velocity and acceleration signs flipped) so x grows forward and v >= 0 for both.
-    Each row's vehicle columns are repeated from `vehicles` (one row per run of rows)."""
+    Each row's vehicle columns are repeated from `vehicles` (one row per segment of rows)."""
     lengths = np.diff(starts.arg_true().to_numpy(), append=raw.height)
     vehicles = vehicles.with_columns(
         sign=pl.when(pl.col("direction") == 1).then(-1.0).otherwise(1.0)
@@ -461,9 +475,9 @@ class ParsedTracks:
     raw: pl.DataFrame
     """the used XX_tracks.csv columns, with `line` (file line) and `rec` (recording index)"""
     starts: pl.Series
-    """flags of the rows that start a run of one vehicle's rows"""
+    """flags of the rows that start a segment of one vehicle's rows"""
     vehicles: pl.DataFrame
-    """one row per run: rec, id, line (its first) and the meta columns the tracks need"""
+    """one row per segment: rec, id, line (its first) and the meta columns the tracks need"""
 
 
 def parse_tracks(
@@ -479,14 +493,14 @@ def parse_tracks(
     meta = read_meta(path, recs).join(index, on="recording_id")
     used = USED if lateral else tuple(c for c in USED if c not in LATERAL)
     raw = _load_raw(path, recs, used)
-    starts = _runs(raw)
+    starts = _segment_starts(raw)
     vehicles = _vehicles(raw, starts, meta)
     _check_tracks(raw, vehicles, files, used)
     return ParsedTracks(raw, starts, vehicles)
 
 
 def convert_tracks(parsed: ParsedTracks) -> pl.LazyFrame:
-    """read_tracks' second half: the conversion, run once, in memory (a plan over its result)."""
+    """read_tracks' second half: the conversion, done once, in memory (a plan over its result)."""
     columns = {
         **TRACKS,
         "src_dhw": pl.Float64,
@@ -509,8 +523,8 @@ def read_tracks(
     once, here, with explicit dtypes (only the used columns), and checked with a few aggregates
     and one row per vehicle: missing companion files, missing or misspelt columns, wrong dtypes,
     empty values, NaN/inf, duplicate (id, frame), frames going backwards, ids without meta. Each
-    raises a typed InputError naming the file, column and line. The conversion then runs once,
+    raises a typed InputError naming the file, column and line. The conversion is then done once,
     in memory, over that validated table; the LazyFrame returned is a plan over its result, so
     nothing is parsed or converted twice. parse_tracks and convert_tracks are the two halves,
-    for a caller that runs them in different threads."""
+    for a caller that calls them in different threads."""
     return convert_tracks(parse_tracks(path, recordings, lateral))

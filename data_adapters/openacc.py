@@ -14,6 +14,7 @@ from data_adapters.errors import (
     EmptySelectionError,
     MissingColumnError,
     MissingFileError,
+    raise_first,
 )
 from data_adapters.schema import PAIRS, TRACKS, PairData, conform
 from data_adapters.signals import RUN, add_acceleration, fill_short_holes
@@ -30,7 +31,8 @@ ACC_MODES = {"0": "manual", "1": "acc", "2": "mixed"}
 
 ATTRIBUTION = (
     "Contains data from the Open ACC Database, © European Union, European Commission Joint "
-    "Research Centre (JRC), licensed under CC BY 4.0 (https://creativecommons.org/licenses/by/4.0/); "
+    "Research Centre (JRC), licensed under CC BY 4.0 "
+    "(https://creativecommons.org/licenses/by/4.0/); "
     "changes were made: accelerations derived from GNSS speed by Savitzky–Golay smoothing, holes "
     "of a few samples bridged by linear interpolation, samples with missing cells dropped, and "
     "(downstream) filtered to car-following traces and resampled to the analysis step (0.08 s). "
@@ -53,7 +55,7 @@ class OpenACCConfig:
     """polynomial order of the Savitzky–Golay fit (2: a local parabola in speed). Our choice."""
     max_bridge_samples: int = 3
     """[samples] holes of at most this many missing samples (0.3 s) are filled by linear
-    interpolation; a longer hole splits the run. Matches FollowingConfig.max_gap_s (issue 2)."""
+    interpolation; a longer hole splits the run. Matches FollowingConfig.max_gap_s."""
     manual_only: bool = False
     """keep only files whose `ACC` header is 0 (whole run driven manually)."""
     vehicle_length: float = 4.5
@@ -150,11 +152,13 @@ def read_file(path: Path, header: Header, cfg: OpenACCConfig) -> tuple[pl.DataFr
     groups = column_groups(raw.columns, path)
     numeric = [c for c in raw.columns if c == "Time" or _COLUMN.match(c)]
     data = to_float(raw, numeric, str(path))
-    if data["Time"].null_count():
-        line = data.filter(pl.col("Time").is_null())[LINE][0]
-        raise DtypeError(
-            f"{path}, line {line}, column 'Time'", "is empty", "every row needs a time"
-        )
+    raise_first(
+        data,
+        pl.col("Time").is_null(),
+        lambda row: DtypeError(
+            f"{path}, line {row[LINE]}, column 'Time'", "is empty", "every row needs a time"
+        ),
+    )
     data = data.with_columns(frame=(pl.col("Time") * HZ).round().cast(pl.Int64))
     check_increasing(data, [], "frame", str(path))
     data = data.with_columns(pl.col("frame") - pl.col("frame").min())

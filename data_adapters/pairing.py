@@ -7,7 +7,7 @@ import numpy as np
 import polars as pl
 
 from data_adapters.schema import PAIRS, conform
-from data_adapters.segments import ID_SPAN, ROW_INDEX, vehicle_starts
+from data_adapters.segments import ID_SPAN, ROW_INDEX, new_segment, vehicle_starts
 
 
 # --- pairs -------------------------------------------------------------------------------
@@ -81,9 +81,9 @@ LEAD_COLUMNS = ("x", "v", "a", "length")  # the leader's TRACKS columns that PAI
 
 def _lead_by_row(df: pl.DataFrame) -> pl.DataFrame | None:
     """lead_* columns by row arithmetic, or None when some vehicle's rows are not one contiguous
-    run with one row per frame (then the arithmetic would point at the wrong rows). Within a
-    run of rows behind one leader id, the leader's row is the follower's row + a constant
-    (found once per run, by binary search among the vehicles' first rows) while both have
+    segment with one row per frame (then the arithmetic would point at the wrong rows). Within a
+    segment of rows behind one leader id, the leader's row is the follower's row + a constant
+    (found once per segment, by binary search among the vehicles' first rows) while both have
     that frame."""
     found = vehicle_starts(df, "vehicle_id")
     if (
@@ -96,8 +96,7 @@ def _lead_by_row(df: pl.DataFrame) -> pl.DataFrame | None:
         frame=df["frame"].gather(first["row"]),
         n=pl.concat([first["row"], pl.Series([df.height])]).diff().drop_nulls(),
     )
-    leader = pl.col("leader_id")
-    seg_rows = df.select(pl.lit(new) | leader.ne_missing(leader.shift(1))).to_series().arg_true()
+    seg_rows = df.select(pl.lit(new) | new_segment("leader_id")).to_series().arg_true()
     seg = df.select("leader_id", "frame")[seg_rows].with_columns(row=seg_rows.cast(pl.Int64))
     follower = first["key"].gather(first["row"].search_sorted(seg["row"], side="right") - 1)
     want = (follower // ID_SPAN * ID_SPAN + seg["leader_id"]).fill_null(-1)

@@ -16,6 +16,7 @@ from data_adapters.errors import (
     MissingColumnError,
     MissingFileError,
     OptionError,
+    raise_first,
 )
 from data_adapters.schema import PAIRS, PairData, conform
 from data_adapters.signals import RUN, add_acceleration, fill_short_holes
@@ -111,7 +112,8 @@ def check_spec(spec: PairsSpec) -> None:
 
 
 def read(path: str | Path, spec: PairsSpec | None = None) -> PairData:
-    """Pairs from a CSV/Parquet file (one pair, or a long table with a pair id) or a folder of them."""
+    """Pairs from a CSV/Parquet file (one pair, or a long table with a pair id) or a folder of
+    them."""
     spec = spec or PairsSpec()
     check_spec(spec)
     mapping = column_map(spec)
@@ -184,13 +186,15 @@ def load_file(path: Path, mapping: dict[str, str], spec: PairsSpec) -> pl.DataFr
             if name != "pair_id"
         ],
     )
-    if table["pair_id"].null_count():
-        line = table.filter(pl.col("pair_id").is_null())[LINE][0]
-        raise InvalidValueError(
-            f"{path}, line {line}, column {present['pair_id']!r}",
+    raise_first(
+        table,
+        pl.col("pair_id").is_null(),
+        lambda row: InvalidValueError(
+            f"{path}, line {row[LINE]}, column {present['pair_id']!r}",
             "pair id is empty",
             "fill every pair id",
-        )
+        ),
+    )
     check_increasing(table.drop_nulls("t"), ["pair_id"], "t", str(path))
     return table.drop_nulls()
 

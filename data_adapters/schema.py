@@ -1,5 +1,5 @@
 """The canonical tables (SI units; x grows in the driving direction) as Polars schemas, and a
-validator that names the missing or mistyped column. See DESIGN.md, "Canonical schemas"."""
+validator that names the missing or mistyped column. See docs/architecture.md for the tables."""
 
 from __future__ import annotations
 
@@ -28,8 +28,9 @@ TRACKS: dict[str, pl.DataType] = {
 }
 
 # One row per follower sample with its leader's state joined, at the source rate. Produced by
-# `aa_viz.following.pairs_from_tracks` (highD, synthetic) or directly by pair sources (OpenACC,
-# generic pairs). gap is bumper to bumper; lead_x - ego_x = gap + (ego_length + lead_length) / 2.
+# `data_adapters.pairing.pairs_from_tracks` (highD, synthetic) or directly by pair sources
+# (OpenACC, generic pairs). gap is bumper to bumper;
+# lead_x - ego_x = gap + (ego_length + lead_length) / 2.
 PAIRS: dict[str, pl.DataType] = {
     "recording_id": pl.String,
     "follower_id": pl.Int64,
@@ -49,30 +50,28 @@ PAIRS: dict[str, pl.DataType] = {
     "vehicle_class": pl.String,  # the follower's class, lower case
 }
 
-# One row per car-following sample at the analysis step dt (0.08 s by default).
+
+def _span(schema: dict[str, pl.DataType], first: str, last: str) -> dict[str, pl.DataType]:
+    """The columns of `schema` from `first` to `last` (both included), in order."""
+    names = list(schema)
+    return {name: schema[name] for name in names[names.index(first) : names.index(last) + 1]}
+
+
+# One row per car-following sample at the analysis step dt (0.08 s by default): the PAIRS
+# columns, with the trace and its step in place of the source frame, and the derived features.
 FOLLOWING: dict[str, pl.DataType] = {
-    "recording_id": pl.String,
+    "recording_id": PAIRS["recording_id"],
     "trace_id": pl.String,  # stable, e.g. "highd:01:0123:0"
-    "follower_id": pl.Int64,
-    "leader_id": pl.Int64,
+    **_span(PAIRS, "follower_id", "leader_id"),
     "step": pl.Int32,  # 0.. within the trace
-    "t": pl.Float64,  # [s]
-    "ego_x": pl.Float64,  # [m]
-    "ego_v": pl.Float64,  # [m/s]
-    "ego_a": pl.Float64,  # [m/s^2]
-    "ego_length": pl.Float64,  # [m]
-    "lead_x": pl.Float64,  # [m]
-    "lead_v": pl.Float64,  # [m/s]
-    "lead_a": pl.Float64,  # [m/s^2]
-    "lead_length": pl.Float64,  # [m]
-    "gap": pl.Float64,  # [m] bumper to bumper
+    **_span(PAIRS, "t", "gap"),  # time, the follower's and the leader's state, the gap
     "headway": pl.Float64,  # [s] gap / ego_v (the paper's theta, Eq. 1)
     "rel_v": pl.Float64,  # [m/s] lead_v - ego_v (the paper's nu, Eq. 2)
     "lead_a_lag1": pl.Float64,  # [m/s^2] lead_a at t - dt
     "lead_a_lag2": pl.Float64,  # [m/s^2] lead_a at t - 2 dt
     "lead_v_lag1": pl.Float64,  # [m/s] lead_v at t - dt
     "lead_v_lag2": pl.Float64,  # [m/s] lead_v at t - 2 dt
-    "vehicle_class": pl.String,
+    "vehicle_class": PAIRS["vehicle_class"],
 }
 
 STYLES = ("aggressive", "normal", "conservative")
@@ -123,7 +122,8 @@ def require_columns(
     source: str,
     check_dtypes: bool = True,
 ) -> None:
-    """Raise MissingColumnError / DtypeError naming `source` and the column when `schema` lacks one."""
+    """Raise MissingColumnError / DtypeError naming `source` and the column when `schema` lacks
+    one."""
     have = dict(schema)
     missing = [c for c in required if c not in have]
     if missing:
@@ -143,7 +143,8 @@ def require_columns(
 
 
 def conform(frame: pl.LazyFrame, schema: dict[str, pl.DataType]) -> pl.LazyFrame:
-    """Select exactly the columns of `schema`, in its order, cast to its dtypes (extra columns kept after)."""
+    """Select exactly the columns of `schema`, in its order, cast to its dtypes (extra columns
+    kept after)."""
     names = list(schema)
     extra = [c for c in frame.collect_schema().names() if c not in schema]
     return frame.select([pl.col(c).cast(t) for c, t in schema.items()] + extra).select(

@@ -78,7 +78,8 @@ def add_acceleration(
     hz: float,
 ) -> pl.DataFrame:
     """`frame` (from `fill_short_holes`, sorted by keys and frame) with `out` [m/s^2] = the
-    smoothed derivative of `speed` [m/s] per run; rows of runs shorter than the window are dropped."""
+    smoothed derivative of `speed` [m/s] per run; rows of runs shorter than the window are
+    dropped."""
     window = window_samples(window_s, hz, order)
     run_label = frame.select(pl.struct([*keys, RUN]).rle_id().alias("r"))["r"].to_numpy()
     accel = savgol_derivative(frame[speed].to_numpy(), run_label, window, order, 1.0 / hz)

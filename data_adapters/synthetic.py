@@ -83,7 +83,8 @@ RECORDING_META_COLUMNS = (
     "lowerLaneMarkings",
 )
 BATCH = 12
-"""[recordings] simulated together as one vectorised batch (bounds memory to ~0.5 GB). Our choice."""
+"""[recordings] simulated together as one vectorised batch (bounds memory to ~0.5 GB). Our
+choice."""
 SYNTHETIC_LOCATION_ID = 0
 """locationId of every synthetic recording (real highD sites are 1..6)."""
 HIGHD_RECORDINGS = 60
@@ -99,7 +100,8 @@ class SyntheticConfig:
     size, about 13 M track rows."""
 
     n_recordings: int = 1
-    """[recordings] how many to write; highD has HIGHD_RECORDINGS = 60 (paper Sec. IV-A). Our choice."""
+    """[recordings] how many to write; highD has HIGHD_RECORDINGS = 60 (paper Sec. IV-A). Our
+    choice."""
     duration_s: float = 300.0
     """[s] recorded time per recording. highD averages 17 min (Sec. IV-A); ours is shorter with a
     higher demand so that 60 recordings give highD's ~13 M track rows. Our choice."""
@@ -135,13 +137,16 @@ class SyntheticConfig:
     time_gap_normal: tuple[float, ...] = (1.3, 1.7)
     """[s] uniform range of a normal driver's IDM time gap: about 1.5 s (Kesting et al. 2008)."""
     time_gap_conservative: tuple[float, ...] = (1.8, 2.5)
-    """[s] uniform range of a conservative driver's IDM time gap: 1.8 s and above (Kesting et al. 2008)."""
+    """[s] uniform range of a conservative driver's IDM time gap: 1.8 s and above
+    (Kesting et al. 2008)."""
     desired_speed_car: tuple[float, ...] = (33.0, 4.0)
-    """[m/s] mean and standard deviation of a car's IDM desired speed (no speed limit). Our choice."""
+    """[m/s] mean and standard deviation of a car's IDM desired speed (no speed limit). Our
+    choice."""
     desired_speed_truck: tuple[float, ...] = (24.0, 1.5)
     """[m/s] mean and standard deviation of a truck's IDM desired speed. Our choice."""
     max_accel_car: tuple[float, ...] = (1.0, 2.0)
-    """[m/s^2] uniform range of a car's IDM maximum acceleration (Treiber & Kesting 2013: 1 to 2)."""
+    """[m/s^2] uniform range of a car's IDM maximum acceleration
+    (Treiber & Kesting 2013: 1 to 2)."""
     max_accel_truck: tuple[float, ...] = (0.5, 1.0)
     """[m/s^2] uniform range of a truck's IDM maximum acceleration (Treiber & Kesting 2013)."""
     comfort_decel: tuple[float, ...] = (1.5, 2.5)
@@ -157,7 +162,8 @@ class SyntheticConfig:
     truck_width_m: tuple[float, ...] = (2.45, 2.55)
     """[m] uniform range of truck widths. Our choice."""
     lateral_offset_sd_m: float = 0.15
-    """[m] standard deviation of a driver's offset from the lane centre (clipped to +-0.4 m). Our choice."""
+    """[m] standard deviation of a driver's offset from the lane centre (clipped to +-0.4 m). Our
+    choice."""
     accel_noise: float = 0.2
     """[m/s^2] standard deviation of the Ornstein-Uhlenbeck acceleration noise. Our choice."""
     noise_time_s: float = 1.0
@@ -165,7 +171,8 @@ class SyntheticConfig:
     lane_change_rate: float = 0.1
     """[1/s] how often a driver considers a lane change (taken when MOBIL says so). Our choice."""
     lane_change_duration_s: float = 4.0
-    """[s] lateral move of one lane change, also the least time between two. Our choice (highD: ~4-6 s)."""
+    """[s] lateral move of one lane change, also the least time between two. Our choice
+    (highD: ~4-6 s)."""
     politeness: float = 0.25
     """[-] MOBIL politeness p (Kesting et al. 2007: 0 to 0.5)."""
     lane_change_threshold: float = 0.2
@@ -295,7 +302,8 @@ def _neighbour_rows(t: pl.DataFrame) -> dict[str, np.ndarray]:
     """Row index of each highD neighbour (-1: none) per frame and lane, by sorted search on the
     front and rear bumpers along the driving direction (x grows for direction 2): preceding = the
     nearest rear ahead of our front, following = the nearest front behind our rear, alongside =
-    an overlapping one. Left is the driver's left: laneId + 1 for direction 1, - 1 for direction 2."""
+    an overlapping one. Left is the driver's left: laneId + 1 for direction 1, - 1 for
+    direction 2."""
     d2 = t["drivingDirection"].to_numpy() == 2
     x, w = t["x"].to_numpy(), t["width"].to_numpy()
     front, rear = np.where(d2, x + w, -x), np.where(d2, x, -(x + w))
@@ -315,8 +323,9 @@ def _neighbour_rows(t: pl.DataFrame) -> dict[str, np.ndarray]:
 
 
 def _tracks(states: pl.DataFrame, vehicles: pl.DataFrame, cfg: SyntheticConfig) -> pl.DataFrame:
-    """The NN_tracks.csv table: every highD column, derived from the rounded written state, so dhw is
-    the bumper gap to precedingId, thw = dhw / |xVelocity| and ttc = dhw / closing speed (0: none)."""
+    """The NN_tracks.csv table: every highD column, derived from the rounded written state, so dhw
+    is the bumper gap to precedingId, thw = dhw / |xVelocity| and ttc = dhw / closing speed
+    (0: none)."""
     t = _kinematics(states, vehicles, cfg)
     t = t.with_columns(pl.Series("laneId", _lane_ids((t["y"] + t["height"] / 2).to_numpy(), cfg)))
     rows = _neighbour_rows(t)
@@ -427,7 +436,7 @@ def generate(
     """Write cfg.n_recordings synthetic highD recordings (01_tracks.csv, 01_tracksMeta.csv,
     01_recordingMeta.csv, 02_...) into `out_dir`, each file atomically, and return the tracks files.
     Recordings are simulated BATCH at a time; recording k uses default_rng([seed, k]) and does not
-    depend on the others. An interrupted run keeps the recordings already written."""
+    depend on the others. An interrupted call keeps the recordings already written."""
     out = Path(out_dir)
     numbers = list(range(1, cfg.n_recordings + 1))
     written = []

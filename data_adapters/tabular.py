@@ -13,6 +13,7 @@ from data_adapters.errors import (
     InvalidValueError,
     MissingFileError,
     TimeOrderError,
+    raise_first,
 )
 
 LINE = "_line"
@@ -86,22 +87,25 @@ def to_float(frame: pl.DataFrame, columns: list[str], source: str) -> pl.DataFra
     raw = frame.select([pl.col(LINE), *stripped])
     cast = raw.select([pl.col(LINE), *[pl.col(c).cast(pl.Float64, strict=False) for c in columns]])
     for c in columns:
-        failed = raw[c].is_not_null() & cast[c].is_null()
-        if failed.any():
-            row = raw.filter(failed).row(0, named=True)
-            raise DtypeError(
+        raise_first(
+            raw,
+            raw[c].is_not_null() & cast[c].is_null(),
+            lambda row, c=c: DtypeError(
                 f"{source}, line {row[LINE]}, column {c!r}",
                 f"{row[c]!r} is not a number",
-                "write numbers with a decimal point (no units or text), or leave the cell empty for missing",
-            )
-        bad = cast[c].is_nan() | cast[c].is_infinite()
-        if bad.any():
-            line = cast.filter(bad)[LINE][0]
-            raise InvalidValueError(
-                f"{source}, line {line}, column {c!r}",
+                "write numbers with a decimal point (no units or text), or leave the cell empty "
+                "for missing",
+            ),
+        )
+        raise_first(
+            cast,
+            cast[c].is_nan() | cast[c].is_infinite(),
+            lambda row, c=c: InvalidValueError(
+                f"{source}, line {row[LINE]}, column {c!r}",
                 "is NaN or infinite",
                 "leave the cell empty for a missing value, or remove the row",
-            )
+            ),
+        )
     return frame.with_columns(cast.select(columns))
 
 
@@ -110,19 +114,21 @@ def check_increasing(frame: pl.DataFrame, keys: list[str], column: str, source: 
     in file order. `frame` must hold `_line`."""
     step = pl.col(column).diff().over(keys) if keys else pl.col(column).diff()
     diffs = frame.select(pl.col(LINE), pl.col(column), step.alias("_step"))
-    repeated = diffs.filter(pl.col("_step") == 0)
-    if repeated.height:
-        row = repeated.row(0, named=True)
-        raise DuplicateKeyError(
+    raise_first(
+        diffs,
+        pl.col("_step") == 0,
+        lambda row: DuplicateKeyError(
             f"{source}, line {row[LINE]}, column {column!r}",
             f"value {row[column]} repeats the previous row's",
             "remove the duplicated row (one row per time step and pair)",
-        )
-    backwards = diffs.filter(pl.col("_step") < 0)
-    if backwards.height:
-        row = backwards.row(0, named=True)
-        raise TimeOrderError(
+        ),
+    )
+    raise_first(
+        diffs,
+        pl.col("_step") < 0,
+        lambda row: TimeOrderError(
             f"{source}, line {row[LINE]}, column {column!r}",
             f"{row[column]} is earlier than the row before it",
             "sort the rows by time (within each pair)",
-        )
+        ),
+    )

@@ -113,7 +113,8 @@ def _draw(cfg: SyntheticConfig, rng: np.random.Generator, keys: np.ndarray) -> _
 
 
 def _idm(f: _Fleet, i: np.ndarray, gap: np.ndarray, dv: np.ndarray) -> np.ndarray:
-    """IDM acceleration [m/s^2] of vehicles `i` at bumper gap `gap` (inf: free road), approach rate dv."""
+    """IDM acceleration [m/s^2] of vehicles `i` at bumper gap `gap` (inf: free road), approach
+    rate dv."""
     v = f.v[i]
     s_star = f.s0[i] + np.maximum(0.0, v * f.T[i] + v * dv / (2.0 * np.sqrt(f.amax[i] * f.b[i])))
     return f.amax[i] * (1.0 - (v / f.v0[i]) ** 4 - (s_star / np.maximum(gap, 0.1)) ** 2)
@@ -165,7 +166,8 @@ def _lane_changes(
     cfg: SyntheticConfig, draws: np.ndarray, f: _Fleet, lanes: _Lanes, acc: np.ndarray, dt: float
 ) -> None:
     """MOBIL (Kesting et al. 2007): some drivers consider a neighbour lane each step and move when
-    it is safe and worth it (keep-right bias); the move is instant for followers, lateral over time."""
+    it is safe and worth it (keep-right bias); the move is instant for followers, lateral over
+    time."""
     n_lanes = cfg.lanes_per_direction
     ready = (
         (f.lane_from == f.lane)
@@ -298,7 +300,8 @@ def _random(rngs: list[np.random.Generator], rec: np.ndarray) -> tuple[np.ndarra
 
 
 def lane_centres(cfg: SyntheticConfig) -> np.ndarray:
-    """[m] image y of each lane centre, [road, lane] (lane 0 = rightmost in its driving direction)."""
+    """[m] image y of each lane centre, [road, lane] (lane 0 = rightmost in its driving
+    direction)."""
     upper, lower = lane_markings(cfg)
     j = np.arange(cfg.lanes_per_direction)
     half = cfg.lane_width_m / 2
@@ -348,7 +351,8 @@ def simulate(
     """Run one recording per generator, as one batch. Returns per recording (states, vehicles):
     states has one row per vehicle per frame while its centre is in the recorded segment (frame
     from 0, vid, u, v, a, y, vy, ay), vehicles one row per vehicle that entered (vid, road 0/1 for
-    drivingDirection 1/2, truck, length, width). A recording's result does not depend on the others."""
+    drivingDirection 1/2, truck, length, width). A recording's result does not depend on the
+    others."""
     dt = 1.0 / cfg.frame_rate
     n_lanes = cfg.lanes_per_direction
     lane_y = lane_centres(cfg)

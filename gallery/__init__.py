@@ -1,5 +1,7 @@
-"""The report's artefacts, one script per figure or table: each reads a run folder's tables, draws
-with `aa_viz.figures`, and writes into `<run>/figures/`. Run as `aa-viz figure NAME RUN` or `python -m gallery.NAME RUN`."""
+"""The report's artefacts, one script per figure or table, and `build_report` that gathers them.
+
+Each script reads a run folder's tables, draws with `aa_viz.sinks.figures`, and writes into
+`<run>/figures/`. Run as `aa-viz figure NAME RUN` or `python -m gallery.NAME RUN`."""
 
 ARTEFACTS = (
     "style_pdfs",

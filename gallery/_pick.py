@@ -9,7 +9,8 @@ from aa_viz.config import STYLES
 
 
 def trace_per_style(rollouts: pl.DataFrame, controllers: tuple[str, ...]) -> dict[str, str]:
-    """{style: trace_id}: per style, the longest trace with rollouts of all `controllers` (ties: smallest id)."""
+    """{style: trace_id}: per style, the longest trace with rollouts of all `controllers` (ties:
+    smallest id)."""
     have = (
         rollouts.filter(pl.col("controller").is_in(controllers))
         .group_by("style", "trace_id")

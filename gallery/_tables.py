@@ -33,7 +33,8 @@ def _flatten(paper: dict, depth: int) -> list[tuple]:
 def with_paper(
     table: pl.DataFrame, paper: dict, key_cols: tuple[str, ...], name: str
 ) -> pl.DataFrame:
-    """Left-join column `name`: the paper's value for each row's key (`paper` nested by key_cols)."""
+    """Left-join column `name`: the paper's value for each row's key (`paper` nested by
+    key_cols)."""
     rows = _flatten(paper, len(key_cols))
     ref = pl.DataFrame(rows, schema=[*key_cols, name], orient="row").with_columns(
         pl.col(name).cast(pl.Float64)

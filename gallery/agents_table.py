@@ -1,5 +1,7 @@
 """The C-DRL inference table (Sec. IV-D): per agent and style, RMSE to the regressor beside the
-paper's 0.282 / 0.043 / 0.013 m/s^2, constraint violations, minimum headway, RMS jerk, spacing error."""
+paper's 0.282 / 0.043 / 0.013 m/s^2.
+
+Also constraint violations, minimum headway, RMS jerk and spacing error."""
 
 from __future__ import annotations
 

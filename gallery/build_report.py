@@ -1,5 +1,7 @@
-"""`aa-viz report RUN`: builds every gallery artefact and writes one self-contained `report.html`
-(figures embedded) with our values beside the paper's, the data attribution and the run's manifest."""
+"""`aa-viz report RUN`: builds every gallery artefact and writes one self-contained `report.html`.
+
+The report embeds the figures and shows our values beside the paper's, the data attribution and
+the run's manifest."""
 
 from __future__ import annotations
 
@@ -19,18 +21,37 @@ from gallery._script import run_script
 
 NAME = "report"
 CAPTIONS = {
-    "style_pdfs": "Acceleration and headway PDFs per style (paper Fig. catAnalysis); dotted: modes.",
-    "predictor_errors": "Open-loop MAE per style and model, log scale; black ticks: the paper's Table II.",
-    "driver_predictions": "One held-out trace per style driven in closed loop by each predictor (Fig. staticPlots).",
-    "cross_style": "Headway RMSE [s] of each style's regressor on each style's traces: the diagonal should be lowest.",
-    "reward_components": "Human-similarity reward against |a − a_pred| and 4PL comfort reward against jerk (Fig. rewardtrend).",
-    "training_curves": "C-DRL evaluation return and the weights λ / 1 − λ over training (Fig. learning).",
-    "inference_aggressive": "C-DRL, aggressive style, held-out trace (Fig. aggDriver); Ego_DRL beside it.",
+    "style_pdfs": (
+        "Acceleration and headway PDFs per style (paper Fig. catAnalysis); dotted: modes."
+    ),
+    "predictor_errors": (
+        "Open-loop MAE per style and model, log scale; black ticks: the paper's Table II."
+    ),
+    "driver_predictions": (
+        "One held-out trace per style driven in closed loop by each predictor (Fig. staticPlots)."
+    ),
+    "cross_style": (
+        "Headway RMSE [s] of each style's regressor on each style's traces: "
+        "the diagonal should be lowest."
+    ),
+    "reward_components": (
+        "Human-similarity reward against |a − a_pred| and 4PL comfort reward "
+        "against jerk (Fig. rewardtrend)."
+    ),
+    "training_curves": (
+        "C-DRL evaluation return and the weights λ / 1 − λ over training (Fig. learning)."
+    ),
+    "inference_aggressive": (
+        "C-DRL, aggressive style, held-out trace (Fig. aggDriver); Ego_DRL beside it."
+    ),
     "inference_normal": "C-DRL, normal style, held-out trace (Fig. nrmlDriver).",
     "inference_conservative": "C-DRL, conservative style, held-out trace (Fig. consDriver).",
 }
 TABLE_TITLES = {
-    "style_table": "Tags per style, double tags, braking/accelerating shares and PDF modes (paper columns highlighted)",
+    "style_table": (
+        "Tags per style, double tags, braking/accelerating shares and PDF modes "
+        "(paper columns highlighted)"
+    ),
     "predictor_table": "Table II: open-loop prediction error (paper_mae: the paper's value)",
     "closed_loop_table": "Closed loop along held-out traces, mean per trace",
     "cross_style": "Cross-style matrix: each style's regressor on each style's traces",

@@ -1,6 +1,7 @@
-"""Figs. aggDriver, nrmlDriver, consDriver: per style, the C-DRL agent on one held-out trace —
-headway with the 1 s constraint, acceleration of agent vs regressor vs human, and the
-human-similarity reward — with Ego_DRL beside it where it was trained."""
+"""Figs. aggDriver, nrmlDriver, consDriver: per style, the C-DRL agent on one held-out trace.
+
+Headway with the 1 s constraint, acceleration of agent vs regressor vs human, and the
+human-similarity reward, with Ego_DRL beside it where it was trained."""
 
 from __future__ import annotations
 

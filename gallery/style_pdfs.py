@@ -1,4 +1,4 @@
-"""Fig. catAnalysis: acceleration and headway PDFs per driving style, from the run's `tags` table."""
+"""Fig. catAnalysis: acceleration and headway PDFs per driving style, from the run's tags."""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
 """Maintainer script: rebuild data_adapters/data/openacc_sample.parquet from the OpenACC files.
-Usage: .venv/bin/python scripts/build_sample.py [SRC_DIR] (default ../shared/data/openacc_zalazone)."""
+
+Usage: .venv/bin/python scripts/build_sample.py [SRC_DIR]
+(SRC_DIR defaults to ../shared/data/openacc_zalazone)."""
 
 import sys
 from pathlib import Path

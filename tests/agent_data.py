@@ -21,8 +21,9 @@ def following(
     seed: int = 0,
     lead_speed: float = 20.0,
 ) -> pl.DataFrame:
-    """A `following` table: leaders at about `lead_speed` [m/s] with a gentle sinusoidal acceleration, each
-    human ego at 20 m/s starting `headway0` [s] behind (trace i has steps - 5 i samples: unequal lengths)."""
+    """A `following` table: leaders at about `lead_speed` [m/s] with a gentle sinusoidal
+    acceleration, each human ego at 20 m/s starting `headway0` [s] behind (trace i has
+    steps - 5 i samples: unequal lengths)."""
     rng = np.random.default_rng(seed)
     rows = pl.DataFrame(
         {"i": np.repeat(np.arange(n_traces), steps), "step": np.tile(np.arange(steps), n_traces)}
@@ -60,8 +61,8 @@ def following(
 
 
 class HeadwaySeeker(nn.Module):
-    """Stand-in regressor: a = gain_h (headway - target) + gain_v (lead_v - ego_v), clipped to +-3 m/s^2,
-    from raw [N, 8] FEATURES like aa_viz.models.regressor.Regressor."""
+    """Stand-in regressor: a = gain_h (headway - target) + gain_v (lead_v - ego_v), clipped to
+    +-3 m/s^2, from raw [N, 8] FEATURES like aa_viz.predictors.regressor.Regressor."""
 
     def __init__(
         self, target_headway: float = 1.5, gain_h: float = 1.0, gain_v: float = 0.5

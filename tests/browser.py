@@ -93,7 +93,8 @@ def wait_idle(page, timeout_ms: float = 30_000) -> None:
     """Wait until the app's script is not running and no element is stale (a rerun has finished
     drawing), then two animation frames so the charts' asynchronous redraw is on screen."""
     page.wait_for_function(
-        """() => document.querySelector('[data-testid="stApp"][data-test-script-state="notRunning"]')
+        """() => document.querySelector("""
+        """'[data-testid="stApp"][data-test-script-state="notRunning"]')
                  && !document.querySelector('[data-stale="true"]')""",
         timeout=timeout_ms,
     )

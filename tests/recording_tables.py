@@ -115,8 +115,8 @@ def tracks() -> pl.DataFrame:
 
 
 def tags() -> pl.DataFrame:
-    """Vehicle 1's car-following samples at t = 0.02, 0.10, ..., 0.34 s: aggressive before 0.2 s, then
-    normal (offset by 0.02 s so that no track frame is equally near two samples)."""
+    """Vehicle 1's car-following samples at t = 0.02, 0.10, ..., 0.34 s: aggressive before 0.2 s,
+    then normal (offset by 0.02 s so that no track frame is equally near two samples)."""
     t = 0.02 + np.arange(5) * 0.08
     return pl.DataFrame(
         {

@@ -4,10 +4,9 @@ Playwright in Debian's headless Chromium: change a filter, pick a trace, read th
 from __future__ import annotations
 
 import pytest
+from browser import chromium_page, explorer_server, wait_charts, wait_idle
 from explorer_run import ATTRIBUTION, write_tiny_run
 from playwright.sync_api import expect
-
-from tests.browser import chromium_page, explorer_server, wait_charts, wait_idle
 
 pytestmark = pytest.mark.browser
 

@@ -1,5 +1,6 @@
-"""The car-following environment: Eq. 12 and the reward/cost by hand, the action-change limit and its
-curriculum, collisions, unequal trace lengths, and the gymnasium env equal to the batched one."""
+"""The car-following environment: Eq. 12 and the reward/cost by hand, the action-change limit and
+its curriculum, collisions, unequal trace lengths, and the gymnasium env equal to the batched
+one."""
 
 from __future__ import annotations
 

@@ -21,7 +21,8 @@ def test_open_loop_metrics_hand_computed():
         {"style": "normal", "model": "dnn", "ego_a": [0.0] * 4, "pred": [0.1, -0.2, 0.3, -0.5]}
     )
     row = open_loop_metrics(frame).row(0, named=True)
-    # |err| = 0.1, 0.2, 0.3, 0.5: mean 0.275; two of four under 0.21; linear 80th percentile 0.3 + 0.4 * 0.2
+    # |err| = 0.1, 0.2, 0.3, 0.5: mean 0.275; two of four under 0.21;
+    # linear 80th percentile 0.3 + 0.4 * 0.2
     assert row["mae"] == pytest.approx(0.275) and row["share_under_0_21"] == 0.5
     assert (
         row["p80_error"] == pytest.approx(0.38)
@@ -117,7 +118,8 @@ def test_fit_train_evaluate_pipeline(run, capsys):
         open_loop["mae"].is_finite().all()
         and ((open_loop["share_under_0_21"] >= 0) & (open_loop["share_under_0_21"] <= 1)).all()
     )
-    # the data are IDM-driven with the presets' parameters, so the preset IDM is as good as the noise allows
+    # the data are IDM-driven with the presets' parameters, so the preset IDM is as good as the
+    # noise allows
     idm = open_loop.filter(pl.col("model") == "idm")
     assert idm["mae"].max() < 0.06
 

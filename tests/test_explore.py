@@ -1,5 +1,6 @@
-"""The explorer's data logic (aa_viz.sinks.explorer) on a hand-made tiny run: bins and densities equal
-hand-computed values, filters change counts, trace series and tag bands cover the right samples."""
+"""The explorer's data logic (aa_viz.sinks.explorer) on a hand-made tiny run: bins and densities
+equal hand-computed values, filters change counts, trace series and tag bands cover the right
+samples."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 from aa_viz.errors import RunError
 from aa_viz.sinks import explorer
 from aa_viz.sinks.explorer import ExplorerConfig, TagFilter
-from aa_viz.sinks.palette import STYLE_COLORS, style_color, style_rgb
+from aa_viz.sinks.palette import STYLE_COLORS, hex_to_rgb, style_color
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +116,8 @@ def test_summary_markdown_formats_counts_shares_and_missing_modes():
     )
     lines = explorer.summary_markdown(summary).splitlines()
     assert lines[0] == (
-        "| style | actions | of all | double | braking | accel. | a mode [m/s²] | headway mode [s] |"
+        "| style | actions | of all | double | braking | accel. "
+        "| a mode [m/s²] | headway mode [s] |"
     )
     assert lines[2] == "| aggressive | 1,234,567 | 25.0% | 12.5% | 100.0% | 0.0% | -0.20 | 0.95 |"
     assert lines[3] == "| normal | 0 | 0.0% | – | – | – | – | – |"
@@ -210,4 +212,4 @@ def test_ingest_counts_accept_lists_and_nested_tables():
 def test_palette_is_okabe_ito_and_grey_for_unlabelled():
     assert STYLE_COLORS == {"aggressive": "#D55E00", "normal": "#0072B2", "conservative": "#009E73"}
     assert style_color(None) == style_color("unlabelled") == "#999999"
-    assert style_rgb("aggressive") == (0xD5, 0x5E, 0x00)
+    assert hex_to_rgb(style_color("aggressive")) == (0xD5, 0x5E, 0x00)

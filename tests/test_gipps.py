@@ -19,8 +19,10 @@ def test_free_road_from_standstill():
 
 
 def test_safe_speed_branch_hand_computed():
-    # v = lead_v = 20, gap = 10, defaults: radicand = (3.4 * 2/3)^2 + 3.4 (2 (10 - 2) - 20 * 2/3 + 400 / 3.2)
-    # = 439.2044; v_safe = -2.26667 + 20.95720 = 18.69054 < v_free = 20.89598; a = (18.69054 - 20) / (2/3)
+    # v = lead_v = 20, gap = 10, defaults:
+    # radicand = (3.4 * 2/3)^2 + 3.4 (2 (10 - 2) - 20 * 2/3 + 400 / 3.2) = 439.2044;
+    # v_safe = -2.26667 + 20.95720 = 18.69054 < v_free = 20.89598;
+    # a = (18.69054 - 20) / (2/3)
     assert gipps_accel(20.0, 10.0, 0.0) == pytest.approx(-1.964192, abs=1e-5)
 
 

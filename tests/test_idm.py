@@ -1,4 +1,5 @@
-"""IDM against hand-computed values, its limits, numpy/torch parity and monotonicity (hypothesis)."""
+"""IDM against hand-computed values, its limits, numpy/torch parity and monotonicity
+(hypothesis)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The normalised Lagrange multiplier: dual ascent on its logit, bounds, Ego_DRL's fixed zero, state."""
+"""The normalised Lagrange multiplier: dual ascent on its logit, bounds, Ego_DRL's fixed zero,
+state."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """OpenACC reader: the real fixture files parse with the counts and IVS ranges their PROVENANCE.md
-records; acceleration smoothing is exact on ramps and never crosses a hole; bad files raise typed errors."""
+records; acceleration smoothing is exact on ramps and never crosses a hole; bad files raise typed
+errors."""
 
 from __future__ import annotations
 

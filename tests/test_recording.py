@@ -11,6 +11,7 @@ import polars as pl
 import pytest
 import recording_tables as tables
 import rerun as rr
+from browser import free_port
 from recording_tables import verify
 from rerun.chunk import RrdReader
 
@@ -22,7 +23,6 @@ from aa_viz.sinks.rollout_recording import SERIES, choose_traces, record_rollout
 from aa_viz.sinks.training_recording import TrainingRecorder
 from data_adapters.errors import EmptySelectionError, MissingColumnError
 from data_adapters.schema import FOLLOWING
-from tests.browser import free_port
 
 ROOT_A = r"/highd\:01\:0001\:0"
 

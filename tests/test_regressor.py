@@ -21,7 +21,8 @@ TINY = RegressorConfig(
 
 
 def known_rows(n: int = 1600, seed: int = 0, noise: float = 0.05) -> pl.DataFrame:
-    """a = 0.5 (lead_v - ego_v) - 0.1 (headway - 1.5) + N(0, noise^2); the other inputs are distractors."""
+    """a = 0.5 (lead_v - ego_v) - 0.1 (headway - 1.5) + N(0, noise^2); the other inputs are
+    distractors."""
     rng = np.random.default_rng(seed)
     cols = {f: rng.uniform(-1.0, 1.0, n) for f in FEATURES}
     cols |= {
@@ -51,8 +52,9 @@ def test_learns_a_known_function(trained):
     model, history = trained
     test = known_rows().filter(pl.col("split") == "test")
     mae = float(np.abs(model.predict(test) - test["ego_a"].to_numpy()).mean())
-    # Predicting the median gives an MAE of about 0.5 * E|lead_v - ego_v| = 0.5 * 15 / 3 = 2.5 m/s^2; the noise
-    # floor is 0.05 * sqrt(2 / pi) = 0.04. A fitted model must remove at least 95 % of the error.
+    # Predicting the median gives an MAE of about 0.5 * E|lead_v - ego_v| = 0.5 * 15 / 3
+    # = 2.5 m/s^2; the noise floor is 0.05 * sqrt(2 / pi) = 0.04. A fitted model must remove at
+    # least 95 % of the error.
     baseline = float(np.abs(test["ego_a"] - test["ego_a"].median()).mean())
     assert baseline > 2.0
     assert mae < 0.05 * baseline

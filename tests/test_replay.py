@@ -10,10 +10,10 @@ import time
 import numpy as np
 import pytest
 import recording_tables as tables
+from browser import CHROMIUM_ARGS
 
 from aa_viz.sinks.scene import scene_from_rollouts, scene_from_tracks
 from apps.replay import HOST, Replay
-from tests.browser import CHROMIUM_ARGS
 
 CHROMIUM_FLAGS = [*CHROMIUM_ARGS, "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 
@@ -42,7 +42,8 @@ def test_scene_nodes_and_frame_placement(replay):
         assert scene.get_handle_by_name(name) is not None, name
     replay.show(2)
     dnn = scene.get_handle_by_name("/vehicles/dnn/ego")
-    # leader frame x = -(gap + 4.5) = -4.0 for the dnn's -0.5 m gap; row 1 -> y = -3.5; z = height / 2
+    # leader frame x = -(gap + 4.5) = -4.0 for the dnn's -0.5 m gap; row 1 -> y = -3.5;
+    # z = height / 2
     np.testing.assert_allclose(dnn.position, [-4.0, -3.5, 0.75])
     assert replay.slider.value == 2
     replay.show(5)  # cdrl has only 5 steps: hidden at the last one

@@ -82,7 +82,8 @@ def test_actions_are_clipped_and_speed_never_negative(data):
     assert full["ego_a"].max() == pytest.approx(4.0)
     brake = simulate(batch, lambda s: torch.full_like(s["ego_v"], -100.0), name="dnn")
     assert brake["ego_a"].min() >= -4.0 and brake["ego_v"].min() >= 0.0
-    # braking at -4 m/s^2 for 9.6 s stops every full-length trace (start < 38 m/s), and it stays stopped
+    # braking at -4 m/s^2 for 9.6 s stops every full-length trace (start < 38 m/s), and it stays
+    # stopped
     stopped = (
         brake.filter(pl.col("trace_id") != "synthetic:0001")
         .group_by("trace_id")
@@ -118,6 +119,7 @@ def test_dnn_controller_drives_with_the_regressor(data):
     batch = batch_traces(data[0])
     model = tiny_regressor()
     out = simulate(batch, dnn_controller(model), name="dnn", predictor=model)
-    # the controller applies the regressor's prediction (within the action bounds): r_h = 1 wherever unclipped
+    # the controller applies the regressor's prediction (within the action bounds): r_h = 1
+    # wherever unclipped
     free = out.filter(pl.col("ego_a").abs() < 3.99)
     assert free.height > 0 and free["reward_human"].min() == pytest.approx(1.0)

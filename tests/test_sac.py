@@ -1,5 +1,6 @@
-"""SAC-Lagrangian pieces: the critic ensemble equals separate MLPs, the squashed Gaussian's bounds and
-log-probability, the replay ring, one update's effect, Ego_DRL's lambda, exact checkpoint round trips."""
+"""SAC-Lagrangian pieces: the critic ensemble equals separate MLPs, the squashed Gaussian's bounds
+and log-probability, the replay ring, one update's effect, Ego_DRL's lambda, exact checkpoint round
+trips."""
 
 from __future__ import annotations
 

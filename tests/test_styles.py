@@ -346,12 +346,14 @@ def test_filter_tags_keeps_rows_that_pass_every_criterion():
         {"trace_id": ["a", "b", "c"], "label": ["normal", "aggressive", None]}
     )
     assert statistics.filter_tags(tags).collect().height == 4
-    assert statistics.filter_tags(tags, recordings=["r2"]).collect()["trace_id"].to_list() == ["b", "c"]
-    assert statistics.filter_tags(tags, vehicle_classes=["truck"]).collect()["trace_id"].to_list() == [
-        "c"
-    ]
+    by_recording = statistics.filter_tags(tags, recordings=["r2"]).collect()
+    assert by_recording["trace_id"].to_list() == ["b", "c"]
+    trucks = statistics.filter_tags(tags, vehicle_classes=["truck"]).collect()
+    assert trucks["trace_id"].to_list() == ["c"]
     assert statistics.filter_tags(tags, speed_range=(20.0, 30.0)).collect().height == 3
-    picked = statistics.filter_tags(tags, labels=["normal", "aggressive"], trace_styles=trace_styles)
+    picked = statistics.filter_tags(
+        tags, labels=["normal", "aggressive"], trace_styles=trace_styles
+    )
     assert picked.collect()["trace_id"].to_list() == ["a", "a", "b"]
     with pytest.raises(OptionError, match="trace_styles"):
         statistics.filter_tags(tags, labels=["normal"])
@@ -458,5 +460,6 @@ def test_pdf_support_is_where_densities_exceed_a_thousandth_of_the_peak():
             "density": [0.0005, 2.0, 0.01, 0.001],
         }
     )
-    assert statistics.pdf_support(pdf) == (0.5, 1.5)  # 0.001 is not above 2.0 / 1000 = 0.002, 0.01 is
+    # 0.001 is not above 2.0 / 1000 = 0.002, 0.01 is
+    assert statistics.pdf_support(pdf) == (0.5, 1.5)
     assert statistics.pdf_support(pdf.clear()) is None

@@ -1,5 +1,6 @@
 """Synthetic highD generator: exact highD format, consistency of every derived column with the
-simulated state (checked independently), determinism by seed, and read-back through the highD reader."""
+simulated state (checked independently), determinism by seed, and read-back through the highD
+reader."""
 
 from __future__ import annotations
 
@@ -119,8 +120,9 @@ def test_directions_lanes_and_velocity_signs(recording: dict, along: pl.DataFram
 
 
 def test_positions_speeds_and_accelerations_integrate_frame_to_frame(recording: dict) -> None:
-    """x(f) - x(f-1) = mean xVelocity * dt and xVelocity(f) - xVelocity(f-1) = xAcceleration(f) * dt,
-    up to the 0.01 rounding of the files (dt = 1/25 s)."""
+    """x(f) - x(f-1) = mean xVelocity * dt and
+    xVelocity(f) - xVelocity(f-1) = xAcceleration(f) * dt, up to the 0.01 rounding of the files
+    (dt = 1/25 s)."""
     t = (
         recording["tracks"]
         .sort("id", "frame")

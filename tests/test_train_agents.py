@@ -1,5 +1,6 @@
-"""Agent training end to end on hand-made traces: a seeded short training learns (violations to zero,
-return up), resume is exact (in process and after killing the CLI), and inference writes its tables."""
+"""Agent training end to end on hand-made traces: a seeded short training learns (violations to
+zero, return up), resume is exact (in process and after killing the CLI), and inference writes its
+tables."""
 
 from __future__ import annotations
 
@@ -115,7 +116,8 @@ def assert_same_agent(a: Path, b: Path) -> None:
 
 # --- the CLI on a tiny run ---------------------------------------------------------------------
 def tiny_run(path: Path) -> Run:
-    """following (9 traces), splits 5/2/2, every trace labelled normal, and an untrained regressor."""
+    """following (9 traces), splits 5/2/2, every trace labelled normal, and an untrained
+    regressor."""
     run = Run.create(path)
     table = following(n_traces=9, steps=60)  # 60, 55, ..., 20 samples
     run.write_table("following", table)

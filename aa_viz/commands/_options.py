@@ -1,5 +1,7 @@
-"""Expose the fields of a frozen config dataclass as CLI options (`--prefix-field-name`) and build
-the config back from parsed arguments, so every documented field is settable from the CLI."""
+"""Options shared by the subcommands: the fields of a frozen config dataclass as CLI options
+(`--prefix-field-name`), the config built back from parsed arguments, and the TCP port check.
+
+Every documented config field is thereby settable from the CLI."""
 
 from __future__ import annotations
 
@@ -30,7 +32,8 @@ def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str =
     """Add one option per field of `cls` (defaults None: unset options keep the config default)."""
     docs = field_docs(cls)
     hints = typing.get_type_hints(cls)
-    group = parser.add_argument_group(f"{cls.__name__} ({cls.__doc__ or ''})".strip())
+    summary = " ".join((cls.__doc__ or "").split())  # as one line, however the docstring wraps
+    group = parser.add_argument_group(f"{cls.__name__} ({summary})".strip())
     for f in dataclasses.fields(cls):
         flag = "--" + _dest(prefix, f.name).replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else None
@@ -66,3 +69,9 @@ def config_from_args(
         raise OptionError(
             f"options of {cls.__name__}", str(err), "see --help for each field"
         ) from err
+
+
+def check_port(port: int) -> None:
+    """Raise OptionError unless `port` (given as --port) is a TCP port number."""
+    if not 1 <= port <= 65535:
+        raise OptionError(f"--port {port}", "is not a TCP port", "give a number from 1 to 65535")

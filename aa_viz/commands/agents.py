@@ -1,5 +1,7 @@
-"""`aa-viz train-agents RUN`: train one SAC-Lagrangian (C-DRL) agent per style and the unconstrained
-Ego_DRL baseline, resumable, with training curves in training_metrics.parquet (paper Sec. III-C, IV-D)."""
+"""`aa-viz train-agents RUN`: train one SAC-Lagrangian (C-DRL) agent per style and the
+unconstrained Ego_DRL baseline (paper Sec. III-C, IV-D).
+
+Training resumes from checkpoints; the curves go to training_metrics.parquet."""
 
 from __future__ import annotations
 
@@ -21,7 +23,8 @@ def final_line(metrics: pl.DataFrame, style: str, controller: str) -> str:
         return f"{controller:8} {style:13} no evaluation"
     last = evals.row(-1, named=True)
     return (
-        f"{controller:8} {style:13} episodes {last['episode']:5d}  eval return {last['return']:8.2f}  "
+        f"{controller:8} {style:13} episodes {last['episode']:5d}  "
+        f"eval return {last['return']:8.2f}  "
         f"violation rate {last['violation_rate']:.3f}  lambda {last['lambda']:.3f}  "
         f"RMSE to regressor {last['rmse_to_regressor']:.3f} m/s^2"
     )
@@ -54,7 +57,8 @@ def run_train_agents(args: argparse.Namespace) -> int:
         ),
     )
     print(
-        f"wrote {run.table_path('training_metrics')} and {run.path / 'agents'}/<style>/<controller>/"
+        f"wrote {run.table_path('training_metrics')} and "
+        f"{run.path / 'agents'}/<style>/<controller>/"
     )
     return 0
 
@@ -63,10 +67,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train-agents",
         help="train SAC-Lagrangian agents per style and the Ego_DRL baseline (Sec. III-C)",
-        description="Train one C-DRL (SAC-Lagrangian) agent per style on the style's train traces of RUN, "
-        "evaluating on its val traces every eval_every episodes and keeping the best model; Ego_DRL "
-        "(lambda = 0) for the styles in --ego-drl-styles. Needs following, splits, trace_styles and "
-        "models/dnn_<style>.safetensors (aa-viz ingest, classify, train-regressors).",
+        description="Train one C-DRL (SAC-Lagrangian) agent per style on the style's train "
+        "traces of RUN, evaluating on its val traces every eval_every episodes and keeping the "
+        "best model; Ego_DRL (lambda = 0) for the styles in --ego-drl-styles. Needs following, "
+        "splits, trace_styles and models/dnn_<style>.safetensors (aa-viz ingest, classify, "
+        "train-regressors).",
     )
     parser.add_argument(
         "run", metavar="RUN", help="run folder (from aa-viz ingest, classify, train-regressors)"

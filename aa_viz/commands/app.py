@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import apps
-from aa_viz.errors import OptionError
+from aa_viz.commands._options import check_port
 from aa_viz.sinks import explorer
 
 
@@ -37,10 +37,7 @@ def streamlit_command(run: str | None, port: int, host: str) -> list[str]:
 
 
 def run_app(args: argparse.Namespace) -> int:
-    if not 1 <= args.port <= 65535:
-        raise OptionError(
-            f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535"
-        )
+    check_port(args.port)
     if args.run:
         explorer.open_run(args.run)
     print(

@@ -16,7 +16,8 @@ from aa_viz.styles.statistics import StyleStats
 
 
 def _paper_figures(style: str) -> str:
-    """The paper's figures for `style` (Sec. IV-B): tags, acceleration mode, shares, headway mode."""
+    """The paper's figures for `style` (Sec. IV-B): tags, acceleration mode, shares, headway
+    mode."""
     shares = [
         f"{paper.SHARE_BRAKING[style]:.0%} braking" if style in paper.SHARE_BRAKING else "",
         f"{paper.SHARE_ACCELERATING[style]:.0%} accelerating"
@@ -79,8 +80,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "classify",
         help="tag each action with driving styles and label the traces (Sec. III-A)",
-        description="Run the rule-based style classifier on RUN/following.parquet; write tags.parquet, "
-        "trace_styles.parquet and style_summary.parquet and print the statistics of Sec. IV-B.",
+        description="Run the rule-based style classifier on RUN/following.parquet; write "
+        "tags.parquet, trace_styles.parquet and style_summary.parquet and print the statistics "
+        "of Sec. IV-B.",
     )
     parser.add_argument(
         "run", metavar="RUN", help="run folder with following.parquet (from aa-viz ingest)"

@@ -55,9 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "demo",
         help="run the whole pipeline end to end (ingest ... report) into one run folder",
-        description="Ingest, classify, fit IDM-MAE/Gipps, train the regressors and the agents, evaluate, "
-        "record .rrd files and build report.html into --out; print every artefact and how to open it. "
-        "An earlier demo's folder is replaced unless --resume.",
+        description="Ingest, classify, fit IDM-MAE/Gipps, train the regressors and the agents, "
+        "evaluate, record .rrd files and build report.html into --out; print every artefact and "
+        "how to open it. An earlier demo's folder is replaced unless --resume.",
     )
     parser.add_argument(
         "--out", type=Path, default=DEFAULT_OUT, help=f"run folder [default: {DEFAULT_OUT}]"
@@ -65,7 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--resume",
         action="store_true",
-        help="keep the steps an interrupted demo finished in --out; agents continue from checkpoints",
+        help="keep the steps an interrupted demo finished in --out; agents continue from "
+        "checkpoints",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress lines or bars")
     add_config_options(parser, PipelineConfig)

@@ -35,7 +35,8 @@ def run_fit(args: argparse.Namespace) -> int:
     for (kind, style), cal in fits.items():
         unit = "m/s^2 MAE" if cal.objective == "open_loop" else "m gap RMSE"
         print(
-            f"{FIT_FILES[kind]:<8}{style:<13}loss {cal.loss:.4f} {unit} on {cal.n:,} ({cal.seconds:.1f} s): {cal.params}"
+            f"{FIT_FILES[kind]:<8}{style:<13}loss {cal.loss:.4f} {unit} on {cal.n:,} "
+            f"({cal.seconds:.1f} s): {cal.params}"
         )
     return 0
 
@@ -52,24 +53,31 @@ def run_train(args: argparse.Namespace) -> int:
     for style, (model, _) in trained.items():
         m = model.meta
         print(
-            f"dnn {style:<13}epochs {m['epochs']:>3}  val MAE {m['val_mae']:.4f}  test MAE {m['test_mae']:.4f} m/s^2"
+            f"dnn {style:<13}epochs {m['epochs']:>3}  val MAE {m['val_mae']:.4f}  "
+            f"test MAE {m['test_mae']:.4f} m/s^2"
             f"  (split by {model.cfg.split_by}; rows {m['rows']})"
         )
     return 0
 
 
-def format_tables(tables: dict[str, pl.DataFrame]) -> str:
-    """The open-loop table beside the paper's Table II, the closed-loop summary, the cross-style matrix."""
-    cross = tables["eval_cross_style"].pivot(
-        "trace_style", index="regressor_style", values="spacing_rmse"
-    )
-    with pl.Config(
+def _printed_tables() -> pl.Config:
+    """How the evaluation tables print: every row and column, 4 decimals, no shape line."""
+    return pl.Config(
         tbl_rows=-1,
         tbl_cols=-1,
         tbl_width_chars=200,
         float_precision=4,
         tbl_hide_dataframe_shape=True,
-    ):
+    )
+
+
+def format_tables(tables: dict[str, pl.DataFrame]) -> str:
+    """The open-loop table beside the paper's Table II, the closed-loop summary, the cross-style
+    matrix."""
+    cross = tables["eval_cross_style"].pivot(
+        "trace_style", index="regressor_style", values="spacing_rmse"
+    )
+    with _printed_tables():
         return "\n".join(
             [
                 "Open loop on test rows (Table II; paper_mae = the paper's MAE), m/s^2:",
@@ -86,7 +94,8 @@ def format_tables(tables: dict[str, pl.DataFrame]) -> str:
                 ),
                 "Closed loop on test traces (Eq. 12; errors against the recorded drive):",
                 str(tables["eval_closed_loop_summary"]),
-                "Cross-style: spacing RMSE [m] of each style's DNN (rows) on each style's test traces (columns):",
+                "Cross-style: spacing RMSE [m] of each style's DNN (rows) on each style's "
+                "test traces (columns):",
                 str(cross),
             ]
         )
@@ -96,13 +105,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     tables = evaluate_run(Run.open(args.run), _styles(args.styles), progress=not args.quiet)
     print(format_tables(tables))
     if "eval_agents" in tables:
-        with pl.Config(
-            tbl_rows=-1,
-            tbl_cols=-1,
-            tbl_width_chars=200,
-            float_precision=4,
-            tbl_hide_dataframe_shape=True,
-        ):
+        with _printed_tables():
             print("Agents on test traces (paper_rmse = the paper's RMSE to the regressor), m/s^2:")
             print(agents_summary(tables["eval_agents"]))
     return 0
@@ -126,8 +129,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     fit = subparsers.add_parser(
         "fit",
         help="calibrate IDM-MAE and Gipps per style (open-loop MAE or closed-loop spacing)",
-        description="Fit IDM (v0, T, s0, a, b) and Gipps per style on the training split; write models/idm_mae_<style>.json "
-        "and models/gipps_<style>.json.",
+        description="Fit IDM (v0, T, s0, a, b) and Gipps per style on the training split; write "
+        "models/idm_mae_<style>.json and models/gipps_<style>.json.",
     )
     _common(fit)
     fit.add_argument(
@@ -139,14 +142,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser(
         "train-regressors",
         help="train the per-style DNN acceleration regressors (Table I)",
-        description="Train models/dnn_<style> (safetensors + JSON) on each style's tagged rows; write splits.parquet.",
+        description="Train models/dnn_<style> (safetensors + JSON) on each style's tagged rows; "
+        "write splits.parquet.",
     )
     _common(train)
     train.add_argument(
         "--profile",
         choices=["quick", "paper"],
         default="paper",
-        help="paper: Table I as is; quick: few epochs and a row cap (the sample in < 2 min) [default: paper]",
+        help="paper: Table I as is; quick: few epochs and a row cap (the sample in < 2 min) "
+        "[default: paper]",
     )
     add_config_options(train, RegressorConfig, prefix="dnn")
     train.set_defaults(func=run_train)
@@ -154,7 +159,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev = subparsers.add_parser(
         "evaluate",
         help="compare DNN, IDM, IDM-MAE and Gipps open and closed loop (Table II)",
-        description="Write eval_open_loop, eval_closed_loop(_summary), eval_cross_style and rollouts to RUN and print them.",
+        description="Write eval_open_loop, eval_closed_loop(_summary), eval_cross_style and "
+        "rollouts to RUN and print them.",
     )
     _common(ev)
     ev.set_defaults(func=run_evaluate)

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from aa_viz.commands._options import add_config_options, config_from_args
+from aa_viz.commands._options import add_config_options, check_port, config_from_args
 from aa_viz.errors import OptionError
 from aa_viz.runs import Run, default_run_name
 from aa_viz.sinks.rollout_recording import RecordingConfig, choose_traces
@@ -34,7 +34,8 @@ def run_record(args: argparse.Namespace) -> int:
 
 
 def dataset_scene(args: argparse.Namespace) -> tuple[Scene, Run]:
-    """The scene of `--recording/--start/--duration` from a run's tracks or from `--source highd --path`."""
+    """The scene of `--recording/--start/--duration` from a run's tracks or from
+    `--source highd --path`."""
     config = config_from_args(SceneConfig, args, prefix="scene")
     if args.source:
         if not args.path:
@@ -85,10 +86,7 @@ def run_record_scene(args: argparse.Namespace) -> int:
 
 
 def run_replay(args: argparse.Namespace) -> int:
-    if not 1 <= args.port <= 65535:
-        raise OptionError(
-            f"--port {args.port}", "is not a TCP port", "give a number from 1 to 65535"
-        )
+    check_port(args.port)
     if args.recording is not None:
         scene, run = dataset_scene(args)
     elif args.run:

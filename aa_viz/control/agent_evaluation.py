@@ -1,5 +1,8 @@
-"""Inference of the trained C-DRL and Ego_DRL agents on each style's held-out traces (paper Sec. IV-D):
-per-trace metrics to `eval_agents.parquet`, rollouts appended to `rollouts.parquet`; and the whole evaluate step."""
+"""Evaluation of the trained C-DRL and Ego_DRL agents on each style's held-out traces (paper
+Sec. IV-D), and the whole evaluate step (the predictors, then the agents).
+
+Per-trace metrics go to `eval_agents.parquet`; the agents' rollouts replace their rows of
+`rollouts.parquet`."""
 
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from aa_viz.driving.drive import FEATURES, Controller
 from aa_viz.driving.rewards import cost
 from aa_viz.driving.rollout import simulate
 from aa_viz.predictors.evaluation import evaluate_predictors
+from aa_viz.predictors.model_files import config_from_json
 from aa_viz.runs import Run
 
 EVAL_AGENTS_COLUMNS = {
@@ -38,11 +42,12 @@ EVAL_AGENTS_COLUMNS = {
     "spacing_rmse": pl.Float64,
     "lagrange": pl.Float64,
 }
-"""eval_agents.parquet, one row per agent, style and test trace: RMSE [m/s^2] of the agent's against the
-regressor's acceleration at the agent's states; steps with headway < omega (count and share);
-whether the recorded trace already starts below omega, and the violation steps after the headway first
-reached omega (those the agent could have avoided; a trace that starts too close must first recover,
-which the 0.24 m/s^2 action-change limit makes take a while); minimum headway [s]; RMS jerk [m/s^3]; RMSE [m] of the agent's gap against the human's; the agent's lambda."""
+"""eval_agents.parquet, one row per agent, style and test trace: RMSE [m/s^2] of the agent's
+against the regressor's acceleration at the agent's states; steps with headway < omega (count and
+share); whether the recorded trace already starts below omega, and the violation steps after the
+headway first reached omega (those the agent could have avoided; a trace that starts too close
+must first recover, which the 0.24 m/s^2 action-change limit makes take a while); minimum headway
+[s]; RMS jerk [m/s^3]; RMSE [m] of the agent's gap against the human's; the agent's lambda."""
 
 
 def load_agent(run: Run, style: str, controller: str) -> tuple[SACLagrangian, float] | None:
@@ -51,16 +56,16 @@ def load_agent(run: Run, style: str, controller: str) -> tuple[SACLagrangian, fl
     if not path.with_suffix(".json").is_file():
         return None
     state = load_state(path)
-    sac = SACConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["sac"].items()})
+    sac = config_from_json(SACConfig, state["sac"])
     agent = SACLagrangian(sac, EnvConfig(**state["env"]), constrained=bool(state["constrained"]))
     agent.actor.load_state_dict(state["actor"])
     return agent, float(state["lambda"])
 
 
 def agent_controller(agent: SACLagrangian, env: EnvConfig) -> Controller:
-    """The agent's greedy policy as a closed-loop controller: the Eq. 7 state from the rollout's state,
-    the action limited to prev_action +- max_delta_a as in the environment (headway capped, psi at the
-    agent's own threshold omega + cost_margin, as in training)."""
+    """The agent's greedy policy as a closed-loop controller: the Eq. 7 state from the rollout's
+    state, the action limited to prev_action +- max_delta_a as in the environment (headway capped,
+    psi at the agent's own threshold omega + cost_margin, as in training)."""
     reward_cfg = agent_reward_config(env)
 
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -86,8 +91,8 @@ def agent_controller(agent: SACLagrangian, env: EnvConfig) -> Controller:
 def regressor_accel(
     rollout: pl.DataFrame, following: pl.DataFrame, regressor: nn.Module, env: EnvConfig
 ) -> np.ndarray:
-    """a_pred [m/s^2] at each rollout row's simulated state (lead features from the data, missing lags
-    at a trace's start taking the current value, headway capped as in the environment)."""
+    """a_pred [m/s^2] at each rollout row's simulated state (lead features from the data, missing
+    lags at a trace's start taking the current value, headway capped as in the environment)."""
     lags = [f"lead_{q}_lag{k}" for q in "av" for k in (1, 2)]
     rows = rollout.join(
         following.select("trace_id", "step", *lags), on=["trace_id", "step"], how="left"
@@ -146,7 +151,8 @@ def rollout_agent(
     regressor: nn.Module,
     following: pl.DataFrame,
 ) -> tuple[pl.DataFrame, pl.DataFrame] | None:
-    """(rollout rows, metric rows) of one trained agent on `batch`, or None when it was not trained."""
+    """(rollout rows, metric rows) of one trained agent on `batch`, or None when it was not
+    trained."""
     loaded = load_agent(run, style, controller)
     if loaded is None:
         return None
@@ -162,8 +168,9 @@ def rollout_agent(
 
 
 def evaluate_agents(run: Run, styles: tuple[str, ...] = STYLES) -> pl.DataFrame:
-    """Roll every trained agent out on its style's test traces; write eval_agents.parquet and replace the
-    cdrl / ego_drl rows of rollouts.parquet. Returns the eval_agents table (empty without agents)."""
+    """Roll every trained agent out on its style's test traces; write eval_agents.parquet and
+    replace the cdrl / ego_drl rows of rollouts.parquet. Returns the eval_agents table (empty
+    without agents)."""
     rollouts, metrics = [], []
     for style in styles:
         if not any((agent_folder(run, style, c) / f"{BEST}.json").is_file() for c in AGENTS):
@@ -191,7 +198,8 @@ def evaluate_agents(run: Run, styles: tuple[str, ...] = STYLES) -> pl.DataFrame:
 
 
 def summary(table: pl.DataFrame) -> pl.DataFrame:
-    """Per agent and style: mean RMSE to the regressor beside the paper's, violations, min headway."""
+    """Per agent and style: mean RMSE to the regressor beside the paper's, violations, min
+    headway."""
     return (
         table.group_by("controller", "style")
         .agg(
@@ -213,8 +221,8 @@ def summary(table: pl.DataFrame) -> pl.DataFrame:
 def evaluate_run(
     run: Run, styles: tuple[str, ...] = STYLES, progress: bool = True
 ) -> dict[str, pl.DataFrame]:
-    """The whole `evaluate` step: the predictors (aa_viz.evaluate), then the agents where the run has
-    any; records the manifest step and returns every table written."""
+    """The whole `evaluate` step: the predictors (aa_viz.predictors.evaluation), then the agents
+    where the run has any; records the manifest step and returns every table written."""
     tables = evaluate_predictors(run, styles, progress=progress)
     if (run.path / "agents").is_dir():
         tables["eval_agents"] = evaluate_agents(run, styles)

@@ -1,5 +1,5 @@
-"""Replay buffer of SAC-Lagrangian (1 M transitions, Table III): a preallocated tensor ring storing reward
-and cost separately (the Lagrangian weighting happens in the update, not here)."""
+"""Replay buffer of SAC-Lagrangian (1 M transitions, Table III): a preallocated tensor ring storing
+reward and cost separately (the Lagrangian weighting happens in the update, not here)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ FIELDS = ("obs", "action", "reward", "cost", "next_obs", "terminated")
 
 
 class ReplayBuffer:
-    """Ring buffer of float32 transitions; `add` takes a batch, `sample` draws uniformly with replacement."""
+    """Ring buffer of float32 transitions; `add` takes a batch, `sample` draws uniformly with
+    replacement."""
 
     def __init__(self, capacity: int, obs_dim: int) -> None:
         self.capacity, self.size, self.ptr = capacity, 0, 0
@@ -23,7 +24,8 @@ class ReplayBuffer:
         }
 
     def add(self, **batch: torch.Tensor) -> None:
-        """Append a batch of transitions (one tensor per name in FIELDS, first dimension the batch)."""
+        """Append a batch of transitions (one tensor per name in FIELDS, first dimension the
+        batch)."""
         n = batch["reward"].shape[0]
         index = (self.ptr + torch.arange(n)) % self.capacity
         for name in FIELDS:

@@ -1,5 +1,5 @@
-"""Checkpoints without pickles: a nested state (dicts, lists, tensors, numbers, strings) is split into
-a safetensors file of its tensors and a JSON file of the rest, and joined back exactly on load."""
+"""Checkpoints without pickles: a nested state (dicts, lists, tensors, numbers, strings) split into
+a safetensors file of its tensors and a JSON file of the rest, joined back exactly on load."""
 
 from __future__ import annotations
 
@@ -47,7 +47,8 @@ def _join(value: Any, tensors: dict[str, torch.Tensor]) -> Any:
 
 
 def save_state(path: Path, state: dict[str, Any]) -> None:
-    """Write `path`.safetensors and `path`.json atomically (tensors first, so the JSON marks completion)."""
+    """Write `path`.safetensors and `path`.json atomically (tensors first, so the JSON marks
+    completion)."""
     tensors: dict[str, torch.Tensor] = {}
     tree = _split(state, "s", tensors)
     with atomic_path(path.with_suffix(".safetensors")) as tmp:

@@ -1,5 +1,7 @@
-"""The car-following environment of the C-DRL agents (paper Sec. III-C, Eq. 5-12): the leader replays
-a trace, the ego follows Eq. 12. One batched torch step serves N traces at once and the gymnasium env."""
+"""The car-following environment of the C-DRL agents (paper Sec. III-C, Eq. 5-12): the leader
+replays a trace, the ego follows Eq. 12.
+
+One batched torch step serves N traces at once and the gymnasium env."""
 
 from __future__ import annotations
 
@@ -12,28 +14,30 @@ from torch import nn
 
 from aa_viz.config import EnvConfig
 from aa_viz.data.batches import TraceBatch
-from aa_viz.driving.drive import FEATURES, leader_features
+from aa_viz.driving.drive import FEATURES, leader_features, predict
 from aa_viz.driving.physics import gap, headway, motion_step
 from aa_viz.driving.rewards import RewardConfig, comfort, cost, human_similarity
 
 OBS_NAMES = ("lead_a", "headway", "ego_v", "rel_v", "prev_a", "psi")
-"""State s(t) of Eq. 7: lead acceleration [m/s^2], headway theta [s], ego speed [m/s], relative speed
-nu = lead_v - ego_v [m/s], previous action a(t - dt) [m/s^2], cost indicator psi(t) [-]."""
+"""State s(t) of Eq. 7: lead acceleration [m/s^2], headway theta [s], ego speed [m/s], relative
+speed nu = lead_v - ego_v [m/s], previous action a(t - dt) [m/s^2], cost indicator psi(t) [-]."""
 
 OBS_SCALE = (2.0, 2.0, 20.0, 3.0, 2.0, 1.0)
 """Typical magnitude of each state entry (same order as OBS_NAMES); the networks divide by it."""
 
 
 def agent_reward_config(cfg: EnvConfig) -> RewardConfig:
-    """The reward and cost parameters an agent trains and acts with: the cost threshold omega + cost_margin."""
+    """The reward and cost parameters an agent trains and acts with: the cost threshold
+    omega + cost_margin."""
     return RewardConfig(omega=cfg.omega + cfg.cost_margin)
 
 
 def delta_a_limit(cfg: EnvConfig, episodes_done: int) -> float:
-    """[m/s^2 per step] the curriculum's action-change limit after `episodes_done` training episodes.
+    """[m/s^2 per step] the curriculum's action-change limit after `episodes_done` episodes.
 
     No limit (a_max - a_min) before cfg.limit_start_episode, then a linear tightening to
-    cfg.max_delta_a over cfg.limit_ramp_episodes (Sec. III-C, "limits introduced once the agent learns")."""
+    cfg.max_delta_a over cfg.limit_ramp_episodes (Sec. III-C, "limits introduced once the agent
+    learns")."""
     free = cfg.a_max - cfg.a_min
     if episodes_done < cfg.limit_start_episode:
         return free
@@ -64,11 +68,12 @@ class BatchedCarFollowingEnv:
     window (EnvConfig.episode_steps; truncated) or at a collision, gap <= 0 (terminated, cost 1);
     done slots stay frozen (`active` False) until `reset`.
     Reward r = r_h + r_c (Eq. 9-11) with a_pred from `regressor` at the ego's simulated state; the
-    cost of a step is psi of the state it leads to (headway < omega + cost_margin, Eq. 6; the margin is
-    0 in the paper), info["violation"] whether that state is below omega itself (or a collision). A cost
-    or violation is *avoidable* (info["avoidable_cost"], info["avoidable_violation"]) once the episode
-    has been at or above its threshold: a trace that starts too close must first recover, and the
-    steps until then are costs the agent can shorten but not avoid. A collision always counts."""
+    cost of a step is psi of the state it leads to (headway < omega + cost_margin, Eq. 6; the
+    margin is 0 in the paper), info["violation"] whether that state is below omega itself (or a
+    collision). A cost or violation is *avoidable* (info["avoidable_cost"],
+    info["avoidable_violation"]) once the episode has been at or above its threshold: a trace that
+    starts too close must first recover, and the steps until then are costs the agent can shorten
+    but not avoid. A collision always counts."""
 
     def __init__(
         self,
@@ -149,9 +154,10 @@ class BatchedCarFollowingEnv:
     def reset(
         self, which: torch.Tensor | None = None, traces: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """Start new episodes in the slots `which` (bool [N], default all) on `traces` (indices into
-        the trace batch, one per started slot), each over its whole trace. Without `traces`: uniformly
-        random traces, over a random window of cfg.episode_steps steps when that is > 0. Returns observe()."""
+        """Start new episodes in the slots `which` (bool [N], default all) on `traces` (indices
+        into the trace batch, one per started slot), each over its whole trace. Without `traces`:
+        uniformly random traces, over a random window of cfg.episode_steps steps when that is > 0.
+        Returns observe()."""
         which = torch.ones(self.n, dtype=torch.bool) if which is None else which
         count = int(which.sum())
         start = torch.zeros(count, dtype=torch.long)
@@ -176,16 +182,17 @@ class BatchedCarFollowingEnv:
 
     # --- dynamics ------------------------------------------------------------------------
     def predicted_acceleration(self) -> torch.Tensor:
-        """a_pred [m/s^2] of the style's regressor at the ego's simulated state (lead features from data)."""
+        """a_pred [m/s^2] of the style's regressor at the ego's simulated state (lead features from
+        data)."""
         _, theta = self._headway(self.k, self.ego_x, self.ego_v)
         sim = {"ego_v": self.ego_v, "headway": theta.clamp(max=self.cfg.headway_cap)}
-        features = torch.stack([sim[f] if f in sim else self._at(f) for f in FEATURES], dim=1)
-        with torch.no_grad():
-            return self.regressor(features).to(torch.float64).reshape(-1)
+        inputs = {f: sim[f] if f in sim else self._at(f) for f in FEATURES}
+        return predict(self.regressor, inputs).to(torch.float64).reshape(-1)
 
     def step(self, action: torch.Tensor) -> StepResult:
         """Apply accelerations `action` [N]: clipped to [a_min, a_max] and to prev_a +- limit, then
-        raised where needed so that speed stays >= 0 (no reversing, as in aa_viz.closed_loop.drive)."""
+        raised where needed so that speed stays >= 0 (no reversing, as in
+        aa_viz.driving.drive.drive)."""
         cfg, active = self.cfg, ~self.done
         a = action.to(torch.float64).reshape(-1).clamp(cfg.a_min, cfg.a_max)
         a = torch.minimum(torch.maximum(a, self.prev_a - self.limit), self.prev_a + self.limit)
@@ -265,7 +272,8 @@ def run_episodes(
 
 
 class CarFollowingEnv(gym.Env):
-    """A `gymnasium.Env` over one trace at a time: BatchedCarFollowingEnv with N = 1 (same step code).
+    """A `gymnasium.Env` over one trace at a time: BatchedCarFollowingEnv with N = 1 (same step
+    code).
 
     `reset(options={"trace": i})` picks trace i of the batch; otherwise a random one (np_random)."""
 

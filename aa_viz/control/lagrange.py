@@ -1,5 +1,7 @@
-"""The normalised Lagrange multiplier of SAC-Lagrangian: lambda = sigmoid(logit) in (0, 1) weights the
-cost by lambda and the reward by 1 - lambda (paper Sec. III-C; Roy et al. 2021), raised by dual ascent."""
+"""The normalised Lagrange multiplier of SAC-Lagrangian: lambda = sigmoid(logit) in (0, 1) weights
+the cost by lambda and the reward by 1 - lambda; dual ascent raises it while violations exceed b.
+
+Paper Sec. III-C; Roy et al. 2021."""
 
 from __future__ import annotations
 
@@ -9,8 +11,9 @@ import torch
 
 
 class LagrangeMultiplier:
-    """lambda = sigmoid(logit). `update(rates)` does dual ascent on the logit: logit += lr * sum(rate - b)
-    over the episodes' measured violations, so lambda rises while violations exceed b and falls otherwise.
+    """lambda = sigmoid(logit). `update(rates)` does dual ascent on the logit:
+    logit += lr * sum(rate - b) over the episodes' measured violations, so lambda rises while
+    violations exceed b and falls otherwise.
 
     `fixed=True` is the Ego_DRL baseline: lambda is 0 and never changes (no constraint)."""
 

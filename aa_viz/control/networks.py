@@ -1,5 +1,7 @@
-"""The SAC-Lagrangian networks: a squashed-Gaussian actor (128-256-128, Table III) and an ensemble of
-two reward critics and one cost critic (two layers of 128, Table III), each with its hand-written backward."""
+"""The SAC-Lagrangian networks: a squashed-Gaussian actor (128-256-128, Table III) and an ensemble
+of two reward critics and one cost critic (two layers of 128, Table III).
+
+Each has its backward pass written out by hand (checked against autograd by the tests)."""
 
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ def mlp(sizes: tuple[int, ...]) -> nn.Sequential:
 
 def relu_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     """The gradient through a ReLU from its output `out`: grad where out > 0, else 0 (autograd's own
-    kernel; a `where` on a boolean mask is ~20x slower on this CPU)."""
+    kernel, cheaper than a `where` on a boolean mask)."""
     return torch.ops.aten.threshold_backward(grad, out, 0)
 
 
@@ -53,7 +55,8 @@ class Sample:
 
 
 class Actor(nn.Module):
-    """pi(a | s): a Gaussian in pre-squash space, squashed by tanh and scaled to [-a_bound, a_bound]."""
+    """pi(a | s): a Gaussian in pre-squash space, squashed by tanh and scaled to
+    [-a_bound, a_bound]."""
 
     def __init__(self, obs_dim: int, hidden: tuple[int, ...], a_bound: float) -> None:
         super().__init__()
@@ -66,7 +69,8 @@ class Actor(nn.Module):
         return [*(m for m in self.trunk if isinstance(m, nn.Linear)), self.head]
 
     def head_output(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """The head's [B, 2] (mean, raw log std) and the input of every linear layer (for `backward`)."""
+        """The head's [B, 2] (mean, raw log std) and the input of every linear layer (for
+        `backward`)."""
         linears, inputs, h = self.linears(), [], obs
         for i, layer in enumerate(linears):
             inputs.append(h)
@@ -96,7 +100,8 @@ class Actor(nn.Module):
         )
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterised action [B] in [-a_bound, a_bound] [m/s^2] and its log-probability [B]."""
+        """A reparameterised action [B] in [-a_bound, a_bound] [m/s^2] and its log-probability
+        [B]."""
         s = self.draw(obs)
         return s.action, s.log_prob
 
@@ -105,8 +110,10 @@ class Actor(nn.Module):
         return self.a_bound * torch.tanh(self(obs)[0])
 
     def backward(self, s: Sample, grad_action: torch.Tensor, grad_log_prob: torch.Tensor) -> None:
-        """Set .grad of every parameter to d/dtheta sum(grad_action * a + grad_log_prob * log pi), eps fixed."""
-        # d a / du = jacobian; d log pi / du = -d log(jacobian + 1e-6) / du = 2 s jacobian / (jacobian + 1e-6)
+        """Set .grad of every parameter to d/dtheta sum(grad_action * a + grad_log_prob * log pi),
+        eps fixed."""
+        # d a / du = jacobian;
+        # d log pi / du = -d log(jacobian + 1e-6) / du = 2 s jacobian / (jacobian + 1e-6)
         grad_u = grad_action * s.jacobian + grad_log_prob * 2 * s.squashed * s.jacobian / (
             s.jacobian + 1e-6
         )
@@ -124,7 +131,8 @@ class Actor(nn.Module):
 
 
 class CriticEnsemble(nn.Module):
-    """K independent MLPs Q_k(s, a), stored as [K, in, out] weights: one batched matmul per layer."""
+    """K independent MLPs Q_k(s, a), stored as [K, in, out] weights: one batched matmul per
+    layer."""
 
     def __init__(self, in_dim: int, hidden: tuple[int, ...], k: int = N_CRITICS) -> None:
         super().__init__()
@@ -154,8 +162,9 @@ class CriticEnsemble(nn.Module):
     def backward(
         self, grad_q: torch.Tensor, inputs: list[torch.Tensor], weights: bool
     ) -> torch.Tensor | None:
-        """Of sum(grad_q * Q): with `weights`, set .grad of every parameter (returns None); without,
-        return the gradient [B, in] with respect to the input x (the actor loss's path to the action)."""
+        """Of sum(grad_q * Q): with `weights`, set .grad of every parameter (returns None);
+        without, return the gradient [B, in] with respect to the input x (the actor loss's path to
+        the action)."""
         grad = grad_q.unsqueeze(-1)
         for i in reversed(range(len(self.weights))):
             w, x = self.weights[i], inputs[i]
@@ -164,7 +173,6 @@ class CriticEnsemble(nn.Module):
                 self.biases[i].grad = grad.sum(1, keepdim=True).float()
             if i == 0:
                 return None if weights else torch.bmm(grad, w.transpose(1, 2)).sum(0).float()
-            grad = relu_grad(
-                torch.bmm(grad, w.transpose(1, 2)), x
-            )  # x is the previous ReLU's output
+            # x is the previous ReLU's output
+            grad = relu_grad(torch.bmm(grad, w.transpose(1, 2)), x)
         return None

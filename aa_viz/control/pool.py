@@ -1,5 +1,7 @@
-"""Training a run's agents: one job per (style, agent kind), side by side in spawned worker processes
-that die with their parent, the run's training_metrics table rewritten after each."""
+"""A run's agents trained side by side: one job per (style, agent kind), in spawned worker
+processes that die with their parent, the run's training_metrics table rewritten after each.
+
+One agent's training itself is aa_viz.control.trainer."""
 
 from __future__ import annotations
 
@@ -35,8 +37,9 @@ def train_style(
     recorder=None,
     position: int = 0,
 ) -> pl.DataFrame:
-    """Train the `controller` agent of `style` on the style's train traces of `run` (validation on its
-    val traces) with the style's regressor; returns its metrics with style and controller columns."""
+    """Train the `controller` agent of `style` on the style's train traces of `run` (validation on
+    its val traces) with the style's regressor; returns its metrics with style and controller
+    columns."""
     batches = style_batches(run, style)
     metrics = train_agent(
         batches["train"],
@@ -68,7 +71,8 @@ def all_metrics(run: Run) -> pl.DataFrame:
 
 
 def agents_to_train(styles: list[str], ego_drl_styles: tuple[str, ...]) -> list[tuple[str, str]]:
-    """(style, controller) pairs: a C-DRL agent per style, Ego_DRL for the styles in ego_drl_styles."""
+    """(style, controller) pairs: a C-DRL agent per style, Ego_DRL for the styles in
+    ego_drl_styles."""
     unknown = [s for s in ego_drl_styles if s not in STYLES]
     if unknown:
         raise OptionError(
@@ -81,8 +85,9 @@ def agents_to_train(styles: list[str], ego_drl_styles: tuple[str, ...]) -> list[
 
 @dataclasses.dataclass(frozen=True)
 class AgentJob:
-    """One agent of `train_agents`, everything it needs (picklable: it may run in a worker process).
-    `recorder_for(style, controller)` may give a training recorder (module-level function or partial)."""
+    """One agent of `train_agents`, everything it needs (picklable: it may run in a worker
+    process). `recorder_for(style, controller)` may give a training recorder (module-level function
+    or partial)."""
 
     run: Run
     style: str
@@ -97,7 +102,8 @@ class AgentJob:
 
 
 def train_job(job: AgentJob) -> tuple[str, str, pl.DataFrame]:
-    """Train one job's agent (its recorder closed after it); returns (style, controller, metrics)."""
+    """Train one job's agent (its recorder closed after it); returns (style, controller,
+    metrics)."""
     recorder = job.recorder_for(job.style, job.controller) if job.recorder_for is not None else None
     try:
         metrics = train_style(
@@ -119,21 +125,21 @@ def train_job(job: AgentJob) -> tuple[str, str, pl.DataFrame]:
 
 
 def exit_with_parent() -> None:
-    """Worker initializer: on Linux the kernel ends the worker when the CLI that started it dies, so a
-    killed training leaves no orphans (their outputs are atomic; --resume continues them)."""
+    """Worker initializer: on Linux the kernel ends the worker when the CLI that started it dies, so
+    a killed training leaves no orphans (their outputs are atomic; --resume continues them)."""
     if sys.platform.startswith("linux"):
         ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
 
 
 def finished_jobs(jobs: list[AgentJob], workers: int) -> Iterator[tuple[str, str, pl.DataFrame]]:
     """Train `jobs`, `workers` at a time (one process each; in this process when 1), yielding each
-    (style, controller, metrics) as it finishes. Each agent seeds itself, so results do not depend on this."""
+    (style, controller, metrics) as it finishes. Each agent seeds itself, so results do not depend
+    on this."""
     if workers <= 1:
         yield from map(train_job, jobs)
         return
-    context = multiprocessing.get_context(
-        "spawn"
-    )  # fresh interpreters: no forked torch thread pools
+    # fresh interpreters: no forked torch thread pools
+    context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=context, initializer=exit_with_parent) as pool:
         for future in as_completed([pool.submit(train_job, job) for job in jobs]):
             yield future.result()
@@ -151,11 +157,12 @@ def train_agents(
     recorder_for=None,
     on_done=None,
 ) -> pl.DataFrame:
-    """Train every agent of `agents_to_train`, train_cfg.workers at a time; after each, rewrite the run's
-    training_metrics.parquet (all agents so far); finally record the manifest step.
+    """Train every agent of `agents_to_train`, train_cfg.workers at a time; after each, rewrite the
+    run's training_metrics.parquet (all agents so far); finally record the manifest step.
 
-    `recorder_for(style, controller)` may give a training recorder (closed after the agent; picklable
-    when workers > 1); `on_done(style, controller, metrics)` is called after each agent (e.g. to print)."""
+    `recorder_for(style, controller)` may give a training recorder (closed after the agent;
+    picklable when workers > 1); `on_done(style, controller, metrics)` is called after each agent
+    (e.g. to print)."""
     agents = agents_to_train(styles, train_cfg.ego_drl_styles)
     workers = min(train_cfg.workers or len(os.sched_getaffinity(0)), len(agents))
     jobs = [

@@ -1,5 +1,7 @@
-"""The SAC-Lagrangian agent (paper Sec. III-C, Table III; Ha et al. 2020, Roy et al. 2021): twin reward
-critics and a cost critic, a squashed-Gaussian actor, automatic entropy tuning and the multiplier."""
+"""The SAC-Lagrangian agent: twin reward critics and a cost critic, a squashed-Gaussian actor,
+automatic entropy tuning and the Lagrange multiplier, with the update of one mini-batch.
+
+Paper Sec. III-C, Table III; Ha et al. 2020, Roy et al. 2021."""
 
 from __future__ import annotations
 
@@ -23,13 +25,14 @@ def adam(params, lr: float) -> torch.optim.Adam:
 def cost_target(
     cost: torch.Tensor, q_next: torch.Tensor, terminated: torch.Tensor, gamma: float
 ) -> torch.Tensor:
-    """y_c = c + gamma (1 - d) Q_c'(s', a') + gamma d / (1 - gamma): a terminal transition (a collision)
-    leads to an absorbing violation, cost 1 at every later step."""
+    """y_c = c + gamma (1 - d) Q_c'(s', a') + gamma d / (1 - gamma): a terminal transition (a
+    collision) leads to an absorbing violation, cost 1 at every later step."""
     return cost + gamma * (1.0 - terminated) * q_next + gamma / (1.0 - gamma) * terminated
 
 
 class SACLagrangian:
-    """Actor, critics (+ targets), temperature and Lagrange multiplier, with the update of one mini-batch.
+    """Actor, critics (+ targets), temperature and Lagrange multiplier, with the update of one
+    mini-batch.
 
     Losses, with lambda the normalised multiplier and alpha the temperature:
       critics: (Q_r1,2(s, a) - y_r)^2 + (Q_c(s, a) - y_c)^2,
@@ -37,12 +40,13 @@ class SACLagrangian:
                y_c = c + gamma (1 - d) Q_c'(s', a') + gamma d / (1 - gamma),  a' ~ pi(.|s');
       actor:   alpha log pi(a|s) - (1 - lambda) min Q_r1,2(s, a) + lambda Q_c(s, a),  a ~ pi(.|s);
       alpha:   -log alpha (log pi(a|s) + target_entropy)  (Haarnoja et al. 2018).
-    The gradients of these losses are written out by hand (Actor.backward, CriticEnsemble.backward; a
-    test checks them against autograd): at batch 128 an update is bound by per-op overhead, and this takes
-    it from ~330 tensor ops (autograd) to ~210.
-    The only terminal transitions (d = 1) are collisions, and y_c treats one as an absorbing violation
-    (cost 1 every step after it, gamma / (1 - gamma) discounted): ended with cost 1 only, a crash costs
-    less than driving on below omega, and agents on traces that start too close learnt to crash.
+    The gradients of these losses are written out by hand (Actor.backward, CriticEnsemble.backward;
+    a test checks them against autograd): at batch 128 an update is bound by per-op overhead, and
+    the hand-written gradients take fewer tensor ops than autograd.
+    The only terminal transitions (d = 1) are collisions, and y_c treats one as an absorbing
+    violation (cost 1 every step after it, gamma / (1 - gamma) discounted): ended with cost 1 only,
+    a crash costs less than driving on below omega, and agents on traces that start too close
+    learnt to crash.
     `constrained=False` is Ego_DRL: lambda fixed at 0."""
 
     def __init__(
@@ -76,7 +80,8 @@ class SACLagrangian:
         )
 
     def matmul_precision(self) -> torch.autocast:
-        """Forward passes' matmuls in SACConfig.matmul_dtype (weights, losses and Adam stay float32)."""
+        """Forward passes' matmuls in SACConfig.matmul_dtype (weights, losses and Adam stay
+        float32)."""
         return torch.autocast(
             "cpu", dtype=torch.bfloat16, enabled=self.cfg.matmul_dtype == "bfloat16"
         )
@@ -94,33 +99,38 @@ class SACLagrangian:
         action = self.actor.greedy(obs_n) if deterministic else self.actor.sample(obs_n)[0]
         return action.to(torch.float64)
 
-    @torch.no_grad()  # gradients are written out by hand (the networks' `backward`), no autograd graph
+    # gradients are written out by hand (the networks' `backward`), no autograd graph
+    @torch.no_grad()
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """One gradient step of critics, actor and temperature on a mini-batch; soft target update."""
+        """One gradient step of critics, actor and temperature on a mini-batch; soft target
+        update."""
         cfg, lam, n = self.cfg, self.lagrange.value.to(torch.float32), batch["reward"].shape[0]
         obs_n, next_n = self.scale(batch["obs"]), self.scale(batch["next_obs"])
         alpha = self.log_alpha.detach().exp()
         with self.matmul_precision():
-            # One actor pass draws a' ~ pi(.|s') for the targets and a ~ pi(.|s) for the actor loss: the
-            # actor does not change in between, so this is CleanRL's two passes in one.
+            # One actor pass draws a' ~ pi(.|s') for the targets and a ~ pi(.|s) for the actor
+            # loss: the actor does not change in between, so this is CleanRL's two passes in one.
             both = self.actor.draw(torch.cat([next_n, obs_n]))
             pi = both.rows(slice(n, None))
             # Targets: y_r = r + gamma (1 - d) (min Q_r1,2'(s', a') - alpha log pi(a'|s')),
-            # y_c = c + gamma (1 - d) Q_c' + gamma d / (1 - gamma) (a collision: violation ever after).
+            # y_c = c + gamma (1 - d) Q_c' + gamma d / (1 - gamma) (a collision: violation ever
+            # after).
             q_next = self.targets(self.critic_input(next_n, both.action[:n]))
             live = cfg.gamma * (1.0 - batch["terminated"])
             y_r = batch["reward"] + live * (
                 torch.minimum(q_next[0], q_next[1]) - alpha * both.log_prob[:n]
             )
             y_c = cost_target(batch["cost"], q_next[2], batch["terminated"], cfg.gamma)
-            # Critic loss: sum over Q_r1, Q_r2 (on y_r) and Q_c (on y_c) of the mean squared TD error.
+            # Critic loss: sum over Q_r1, Q_r2 (on y_r) and Q_c (on y_c) of the mean squared TD
+            # error.
             q, inputs = self.critics.values(self.critic_input(obs_n, batch["action"]))
             td = q - torch.stack([y_r, y_r, y_c])
             critic_loss = td.square().mean(dim=1).sum()
             self.critics.backward(2.0 * td / n, inputs, weights=True)  # d critic_loss / d Q
             self.critic_opt.step()
 
-            # Actor loss, on the updated critics (frozen): mean(alpha log pi - (1 - lambda) min Q_r + lambda Q_c).
+            # Actor loss, on the updated critics (frozen):
+            # mean(alpha log pi - (1 - lambda) min Q_r + lambda Q_c).
             q_pi, inputs = self.critics.values(self.critic_input(obs_n, pi.action))
             first = q_pi[0] <= q_pi[1]
             actor_loss = (
@@ -134,7 +144,8 @@ class SACLagrangian:
             )
             grad_action = self.critics.backward(grad_q, inputs, weights=False)[:, -1] / self.a_bound
             self.actor.backward(pi, grad_action, alpha / n)  # d actor_loss / d log pi = alpha / n
-            # Temperature loss -mean(log alpha (log pi + target entropy)): its gradient in log alpha.
+            # Temperature loss -mean(log alpha (log pi + target entropy)): its gradient in log
+            # alpha.
             self.log_alpha.grad = -(pi.log_prob + cfg.target_entropy).mean()
             self.actor_opt.step()
 
@@ -143,7 +154,8 @@ class SACLagrangian:
         return {"critic_loss": critic_loss, "actor_loss": actor_loss, "alpha": alpha}
 
     def state_dict(self) -> dict:
-        """Everything an exact resume needs (networks, targets, optimisers, temperature, multiplier)."""
+        """Everything an exact resume needs (networks, targets, optimisers, temperature,
+        multiplier)."""
         return {
             "actor": self.actor.state_dict(),
             "critics": self.critics.state_dict(),

@@ -13,7 +13,8 @@ from aa_viz.runs import Run
 def style_trace_ids(
     run: Run, style: str, needed_by: str = "aa-viz train-agents"
 ) -> dict[str, list[str]]:
-    """Trace ids per split ("train", "val", "test") for `style` (see aa_viz.splits.style_trace_ids)."""
+    """Trace ids per split ("train", "val", "test") for `style` (see
+    aa_viz.data.splits.style_trace_ids)."""
     return splits.style_trace_ids(
         run.read("splits", needed_by), run.read("trace_styles", needed_by), style
     )
@@ -31,7 +32,8 @@ def style_batches(
 
 
 def load_regressor(run: Run, style: str) -> nn.Module:
-    """The style's DNN regressor `<run>/models/dnn_<style>.safetensors` (written by train-regressors)."""
+    """The style's DNN regressor `<run>/models/dnn_<style>.safetensors` (written by
+    train-regressors)."""
     from aa_viz.predictors.regressor import Regressor
 
     return Regressor.load(run.path / "models" / f"dnn_{style}.safetensors")

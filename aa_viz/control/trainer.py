@@ -1,5 +1,8 @@
-"""Training of one SAC-Lagrangian (or Ego_DRL) agent on a style's traces (paper Sec. III-C, IV-D):
-batched collection, updates every 5 transitions, evaluation every 100 episodes, best model, resume."""
+"""The single-agent trainer: one SAC-Lagrangian (or Ego_DRL) agent on a style's traces (paper
+Sec. III-C, IV-D), into its folder.
+
+Batched collection, updates every 5 transitions, evaluation every 100 episodes, the best model,
+checkpoints and an exact resume. A run's agents side by side: aa_viz.control.pool."""
 
 from __future__ import annotations
 
@@ -54,7 +57,8 @@ class Loop:
 
 
 def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[str, float]:
-    """Greedy episodes on every trace of `env` (one slot each) with the paper's action-change limit."""
+    """Greedy episodes on every trace of `env` (one slot each) with the paper's action-change
+    limit."""
     env.limit = env.cfg.max_delta_a
     out = run_episodes(env, lambda obs: agent.act(obs, deterministic=True), torch.arange(env.n))
     mask = out["mask"]
@@ -70,9 +74,10 @@ def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[s
 
 
 def selection_score(metrics: dict[str, float]) -> float:
-    """Best-model key, safety first (Sec. IV-D: "after ensuring the safety constraint is met, the agent
-    tries to maximize the reward"): the evaluation return among models without avoidable violations
-    on the validation traces; a model with some ranks below all of those, by how many it has."""
+    """Best-model key, safety first (Sec. IV-D: "after ensuring the safety constraint is met, the
+    agent tries to maximize the reward"): the evaluation return among models without avoidable
+    violations on the validation traces; a model with some ranks below all of those, by how many
+    it has."""
     count = metrics["avoidable_violations"]
     return metrics["return"] if count == 0 else -1e6 * (1.0 + count)
 
@@ -90,7 +95,8 @@ def measured_violations(avoidable: torch.Tensor, steps: torch.Tensor, measure: s
 
 
 class Trainer:
-    """State and steps of one agent's training; `run()` trains to `train_cfg.episodes`, resumable."""
+    """State and steps of one agent's training; `run()` trains to `train_cfg.episodes`,
+    resumable."""
 
     def __init__(
         self,
@@ -123,7 +129,8 @@ class Trainer:
 
     # --- one batched environment step -------------------------------------------------------
     def collect_and_update(self) -> None:
-        """One batched step of all slots, its transitions stored, then n_envs / update_every updates."""
+        """One batched step of all slots, its transitions stored, then n_envs / update_every
+        updates."""
         loop, cfg, env = self.loop, self.sac_cfg, self.env
         env.limit = delta_a_limit(self.env_cfg, loop.episodes)
         learning = loop.episodes >= cfg.random_episodes
@@ -145,9 +152,8 @@ class Trainer:
         self.ep_return += res.reward
         self.ep_cost += res.info["violation"]  # below omega itself (what is reported)
         self.ep_avoidable += res.info["avoidable_violation"]
-        self.ep_avoidable_cost += res.info[
-            "avoidable_cost"
-        ]  # below omega + margin (what lambda sees)
+        # below omega + margin (what lambda sees)
+        self.ep_avoidable_cost += res.info["avoidable_cost"]
         self.ep_len += 1
         if learning:
             loop.update_credit += env.n / cfg.update_every
@@ -161,7 +167,8 @@ class Trainer:
             self.finish_episodes(done, learning)
 
     def finish_episodes(self, done: torch.Tensor, learning: bool) -> None:
-        """Log the finished slots' episodes, step the multiplier on their violation rates, restart them."""
+        """Log the finished slots' episodes, step the multiplier on their violation rates, restart
+        them."""
         rates, avoidable = self.ep_cost[done] / self.ep_len[done], self.ep_avoidable[done]
         if learning:
             measured = measured_violations(
@@ -249,7 +256,8 @@ class Trainer:
         save_state(self.folder / CHECKPOINT, self.state())
 
     def restore(self) -> None:
-        """Continue from the folder's checkpoint (exactly: RNG, buffer, optimisers, slots, counters)."""
+        """Continue from the folder's checkpoint (exactly: RNG, buffer, optimisers, slots,
+        counters)."""
         state = load_state(self.folder / CHECKPOINT)
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
@@ -336,7 +344,8 @@ def train_agent(
     label: str = "",
     position: int = 0,
 ) -> pl.DataFrame:
-    """Train one agent into `folder` (checkpoint.*, best.*, training_metrics.parquet); returns its metrics.
+    """Train one agent into `folder` (checkpoint.*, best.*, training_metrics.parquet); returns its
+    metrics.
 
     `resume` continues from folder's checkpoint when there is one (else starts afresh)."""
     folder.mkdir(parents=True, exist_ok=True)

@@ -68,7 +68,8 @@ class TraceBatch:
 def batch_traces(
     following: pl.DataFrame | pl.LazyFrame, trace_ids: list[str] | None = None
 ) -> TraceBatch:
-    """Pad the traces of a `following` table (optionally only `trace_ids`, in that order) into a batch.
+    """Pad the traces of a `following` table (optionally only `trace_ids`, in that order) into a
+    batch.
 
     Vectorised: rows are scattered into the padded arrays by (trace index, step)."""
     frame = following.lazy() if isinstance(following, pl.DataFrame) else following

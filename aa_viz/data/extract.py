@@ -14,7 +14,7 @@ from aa_viz.config import FollowingConfig
 from aa_viz.errors import OptionError
 from data_adapters.errors import DuplicateKeyError, EmptySelectionError, InvalidValueError
 from data_adapters.schema import FOLLOWING, PAIRS, PairData, conform, require_columns
-from data_adapters.segments import ROW_INDEX, segment_ids, vehicle_starts
+from data_adapters.segments import ROW_INDEX, new_segment, segment_ids, vehicle_starts
 
 # Columns interpolated onto the resampling grid; every other column is constant within a
 # trace (or taken from the source sample at or before the grid point).
@@ -92,7 +92,8 @@ def _check_finite(df: pl.DataFrame, where: str) -> None:
 
 
 def _check_duplicates(df: pl.DataFrame, where: str) -> None:
-    """DuplicateKeyError for a follower's frame given twice, naming recording, follower and frame."""
+    """DuplicateKeyError for a follower's frame given twice, naming recording, follower and
+    frame."""
     dup = (pl.col("vid") == pl.col("vid").shift(1)) & (pl.col("frame") == pl.col("frame").shift(1))
     if df.select(dup.any()).item():
         row = df.filter(dup).row(0, named=True)
@@ -111,20 +112,26 @@ def _new_vehicle(df: pl.DataFrame) -> tuple[pl.Series, bool]:
     if found is not None:
         new = found[0]
     else:
-        new = df.select(
-            pl.any_horizontal(
-                pl.col(c).ne_missing(pl.col(c).shift(1)) for c in ("recording_id", "follower_id")
-            )
-        ).to_series()
+        new = df.select(new_segment("recording_id", "follower_id")).to_series()
     back = df.select((~pl.lit(new) & (pl.col("frame").diff() <= 0)).any()).item()
     return new, not back and (
         found is not None or new.sum() == df.select("recording_id", "follower_id").n_unique()
     )
 
 
+def _new_trace() -> pl.Expr:
+    """True on the first row of each trace (where `piece` differs from the row before)."""
+    return new_segment("piece")
+
+
+def _trace_starts(df: pl.DataFrame) -> np.ndarray:
+    """Row numbers of the first row of each trace of `df` (whose rows are grouped by trace)."""
+    return df.select(_new_trace()).to_series().arg_true().to_numpy()
+
+
 def _split(df: pl.DataFrame, brk: pl.Expr) -> pl.DataFrame:
     """Start a new trace where the trace changes or `brk` holds (rows stay in their order)."""
-    new = df.select(pl.col("piece").ne_missing(pl.col("piece").shift(1)) | brk.fill_null(False))
+    new = df.select(_new_trace() | brk.fill_null(False))
     return df.with_columns(piece=segment_ids(new.to_series(), first=1).set_sorted())
 
 
@@ -186,12 +193,7 @@ def _resample(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame
     k-th row of each trace (picked by index, no join)."""
     ratio = cfg.dt * hz
     ratio = float(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 else ratio
-    starts = (
-        df.select(pl.col("piece").ne_missing(pl.col("piece").shift(1)))
-        .to_series()
-        .arg_true()
-        .to_numpy()
-    )
+    starts = _trace_starts(df)
     lengths = np.diff(starts, append=df.height)
     frames = df["frame"].to_numpy()
     if ratio.is_integer() and (frames[starts + lengths - 1] - frames[starts] == lengths - 1).all():
@@ -293,7 +295,7 @@ def window_steps(cfg: FollowingConfig) -> int | None:
 
 def _max_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
     """Cut each trace into windows of window_steps(cfg) steps, each a new trace with `step` from 0.
-    Runs after the lags, so a window's first steps keep the lead state from before its start."""
+    Comes after the lags, so a window's first steps keep the lead state from before its start."""
     per = window_steps(cfg)
     if per is None:
         return df
@@ -304,13 +306,8 @@ def _max_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataF
 
 
 def _min_duration(df: pl.DataFrame, cfg: FollowingConfig, hz: float) -> pl.DataFrame:
-    """Drop the traces whose max t - min t is below cfg.min_duration_s (per run of rows, numpy)."""
-    starts = (
-        df.select(pl.col("piece").ne_missing(pl.col("piece").shift(1)))
-        .to_series()
-        .arg_true()
-        .to_numpy()
-    )
+    """Drop the traces whose max t - min t is below cfg.min_duration_s (numpy, per segment)."""
+    starts = _trace_starts(df)
     t = df["t"].to_numpy()
     span = np.maximum.reduceat(t, starts) - np.minimum.reduceat(t, starts)
     return df.filter(
@@ -359,9 +356,9 @@ def _check(cfg: FollowingConfig, hz: float) -> None:
         )
 
 
-def _runs_of(sorted_ids: pl.Expr) -> pl.Expr:
+def _n_segments(sorted_ids: str) -> pl.Expr:
     """Distinct values of a non-decreasing column (vid, piece): a count of changes, no hashing."""
-    return sorted_ids.ne_missing(sorted_ids.shift(1)).sum()
+    return new_segment(sorted_ids).sum()
 
 
 def _tally(name: str, df: pl.DataFrame, before: dict | None) -> dict:
@@ -369,8 +366,8 @@ def _tally(name: str, df: pl.DataFrame, before: dict | None) -> dict:
     ids = pl.col("vid", "piece")
     ids = df.select(ids.filter(pl.col("keep")) if "keep" in df.columns else ids)
     left = ids.select(
-        vehicles_left=_runs_of(pl.col("vid")),
-        traces_left=_runs_of(pl.col("piece")),
+        vehicles_left=_n_segments("vid"),
+        traces_left=_n_segments("piece"),
         rows_left=pl.len(),
     ).row(0, named=True)
     before = before or left
@@ -384,10 +381,9 @@ def _tally(name: str, df: pl.DataFrame, before: dict | None) -> dict:
 def _finish(df: pl.DataFrame, source: str) -> pl.DataFrame:
     """trace_id = "{source}:{recording_id}:{follower_id:04d}:{k}", k = the piece's index among
     the follower's kept traces in time order; FOLLOWING columns first, extras after."""
-    first = pl.col("piece").ne_missing(pl.col("piece").shift(1))
     traces = (
         df.select("recording_id", "follower_id", "vid", "piece")
-        .filter(first)
+        .filter(_new_trace())
         .select(
             trace_id=pl.format(
                 "{}:{}:{}:{}",
@@ -398,7 +394,7 @@ def _finish(df: pl.DataFrame, source: str) -> pl.DataFrame:
             )
         )
     )  # one row per trace: formatted once
-    trace_id = traces["trace_id"].gather(segment_ids(df.select(first).to_series()))
+    trace_id = traces["trace_id"].gather(segment_ids(df.select(_new_trace()).to_series()))
     drop = {"vid", "piece", "n"}
     out = conform(df.lazy().with_columns(trace_id=trace_id), FOLLOWING)
     return out.select([c for c in out.collect_schema().names() if c not in drop]).collect()
@@ -413,7 +409,7 @@ def extract_following(data: PairData, cfg: FollowingConfig | None = None) -> Fol
     resampling onto the dt grid aligned to each trace's start; the first two steps of every
     trace (their lags t - dt, t - 2 dt are undefined) are dropped; traces longer than
     cfg.max_duration_s are cut into windows (step renumbered from 0); traces shorter than
-    cfg.min_duration_s (last t - first t of what is kept) are dropped. The work runs on
+    cfg.min_duration_s (last t - first t of what is kept) are dropped. The work is done on
     slices of about CHUNK_ROWS rows (whole vehicles each) to bound memory. Raises
     EmptySelectionError naming the filter that removed the last rows."""
     return extract_batches([data], cfg)
@@ -452,7 +448,7 @@ def _chunks(df: pl.DataFrame) -> list[tuple[int, int]]:
     """(start, stop) row ranges of about CHUNK_ROWS rows that cut only between vehicles."""
     if 0 < df.height <= CHUNK_ROWS:
         return [(0, df.height)]
-    starts = df.with_row_index("row").filter(pl.col("vid").ne_missing(pl.col("vid").shift(1)))
+    starts = df.with_row_index("row").filter(new_segment("vid"))
     cuts = starts.filter(
         (pl.col("row") // CHUNK_ROWS).ne_missing((pl.col("row") // CHUNK_ROWS).shift(1))
     )["row"].to_list()

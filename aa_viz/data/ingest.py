@@ -1,5 +1,5 @@
 """Ingest: read a source (highD, OpenACC, generic pairs, synthetic highD, the bundled sample),
-extract car-following traces and write them, with the manifest step, into a run folder atomically."""
+extract car-following traces and write them into a run folder atomically, with the manifest step."""
 
 from __future__ import annotations
 
@@ -111,7 +111,7 @@ def read_highd_batches(
     source: str = "highd",
     keep_tracks: bool = True,
 ) -> Iterator[PairData]:
-    """read_highd of BATCH_RECORDINGS recordings at a time (for following.extract_batches),
+    """read_highd of BATCH_RECORDINGS recordings at a time (for extract_batches),
     once all the chosen recordings are known to share one frame rate. The next batch's CSVs
     are parsed and checked in a thread while the caller works on this one, which is converted
     and paired here, in the caller's thread: the two threads share the work (polars releases
@@ -234,9 +234,10 @@ def ingest(
 ) -> Run:
     """Read `source`, extract traces with `following`, write following.parquet (and
     tracks.parquet where the source has tracks) into `out` (default runs/ingest-<time>), then
-    record the manifest step (config with the max_duration_s used, input hashes, counts per filter, attribution). Everything
-    is staged in a hidden folder beside `out` and moved in only on success: on any error `out`
-    is left as it was. The counts are in `run.last_step("ingest")["counts"]`."""
+    record the manifest step (config with the max_duration_s used, input hashes, counts per
+    filter, attribution). Everything is staged in a hidden folder beside `out` and moved in only
+    on success: on any error `out` is left as it was. The counts are in
+    `run.last_step("ingest")["counts"]`."""
     cfg = source_following(source, following or FollowingConfig())
     options = options or SourceOptions()
     out = Path(out) if out is not None else Path("runs") / default_run_name("ingest")

@@ -15,7 +15,8 @@ DEFAULT_FRACTIONS = (0.65, 0.15, 0.20)
 
 
 def _labels(n: int, fractions: tuple[float, float, float], seed: int) -> np.ndarray:
-    """Split names for n items in a seeded random order, in the given shares (rounded down, rest test)."""
+    """Split names for n items in a seeded random order, in the given shares (rounded down, rest
+    test)."""
     if len(fractions) != 3 or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-6:
         raise OptionError(
             f"split fractions {tuple(fractions)}",
@@ -59,7 +60,8 @@ def with_split(
     fractions: tuple[float, float, float] = DEFAULT_FRACTIONS,
     seed: int = 0,
 ) -> pl.DataFrame:
-    """`rows` with a `split` column: from the run's trace splits (by="trace") or by row (by="row")."""
+    """`rows` with a `split` column: from the run's trace splits (by="trace") or by row
+    (by="row")."""
     if by == "trace":
         return rows.drop("split", strict=False).join(
             splits.select("trace_id", "split"), on="trace_id", how="inner"
@@ -70,9 +72,10 @@ def with_split(
 
 
 MIN_TRACES = {"train": 3, "val": 1, "test": 1}
-"""Fewest traces per split that a style's closed-loop evaluation and agents use. When fewer traces of a
-split carry the style's label, the split's traces with the largest share of that style's tags fill up to
-this number, so every style has traces to drive (our choice; the paper's highD has plenty of each)."""
+"""Fewest traces per split that a style's closed-loop evaluation and agents use. When fewer traces
+of a split carry the style's label, the split's traces with the largest share of that style's tags
+fill up to this number, so every style has traces to drive (our choice; the paper's highD has
+plenty of each)."""
 
 
 def style_trace_ids(
@@ -110,7 +113,8 @@ def style_trace_ids(
 def ensure_splits(
     run: Run, seed: int = 0, fractions: tuple[float, float, float] = DEFAULT_FRACTIONS
 ) -> pl.DataFrame:
-    """The run's `splits.parquet`; written from the traces of `following` when it does not exist yet."""
+    """The run's `splits.parquet`; written from the traces of `following` when it does not exist
+    yet."""
     if run.has("splits"):
         return run.read("splits")
     ids = (

@@ -1,5 +1,7 @@
-"""Closed-loop driving: a controller drives the ego behind the recorded leaders of a TraceBatch by
-the paper's motion model (Eq. 12), all traces (and optionally a population of parameter sets) at once."""
+"""Closed-loop driving of any controller: the ego follows the recorded leaders of a TraceBatch by
+the paper's motion model (Eq. 12), all traces (optionally a population of parameter sets) at once.
+
+Also the state a controller sees (STATE_KEYS) and the acceleration predictors' inputs (FEATURES)."""
 
 from __future__ import annotations
 
@@ -12,7 +14,8 @@ from aa_viz.data.batches import TraceBatch
 from aa_viz.driving import physics
 
 Controller = Callable[[dict[str, torch.Tensor]], torch.Tensor]
-"""Maps the state (dict of [N] or [P, N] float64 tensors, keys STATE_KEYS) to accelerations [m/s^2]."""
+"""Maps the state (dict of [N] or [P, N] float64 tensors, keys STATE_KEYS) to accelerations
+[m/s^2]."""
 STATE_KEYS = (
     "ego_v",
     "gap",
@@ -36,20 +39,29 @@ FEATURES = (
     "ego_v",
     "headway",
 )
-"""The acceleration predictors' inputs, Eq. (3) in order: lead acceleration [m/s^2] and speed [m/s] at t - 2dt, t - dt, t; ego speed [m/s]; headway [s]."""
+"""The acceleration predictors' inputs, Eq. (3) in order: lead acceleration [m/s^2] and speed
+[m/s] at t - 2dt, t - dt, t; ego speed [m/s]; headway [s]."""
 DEFAULT_ENV = EnvConfig()
 TRACKED = ("ego_x", "ego_v", "ego_a", "gap", "headway")
 """The ego quantities a rollout produces, each [..., N, T]."""
 
 
 def leader_features(batch: TraceBatch, k: int | slice) -> dict[str, torch.Tensor]:
-    """Leader features at step(s) k; lags missing at a trace's start (NaN) take the current value."""
+    """Leader features at step(s) k; lags missing at a trace's start (NaN) take the current
+    value."""
     out = {name: batch[name][:, k] for name in ("lead_v", "lead_a")}
     for lag in (1, 2):
         for q in ("v", "a"):
             raw = batch[f"lead_{q}_lag{lag}"][:, k]
             out[f"lead_{q}_lag{lag}"] = torch.where(torch.isnan(raw), out[f"lead_{q}"], raw)
     return out
+
+
+def predict(model: torch.nn.Module, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+    """The acceleration [m/s^2] that predictor `model` gives for the FEATURES entries of `inputs`
+    (tensors of one shape [...]; result [...]), without gradients."""
+    with torch.no_grad():
+        return model(torch.stack([inputs[f] for f in FEATURES], dim=-1))
 
 
 def drive(
@@ -59,7 +71,8 @@ def drive(
     env: EnvConfig = DEFAULT_ENV,
     population: int = 0,
 ) -> dict[str, torch.Tensor]:
-    """Run `controller` on every trace at once; returns TRACKED tensors [N, T] ([P, N, T] with a population).
+    """Run `controller` on every trace at once; returns TRACKED tensors [N, T] ([P, N, T] with a
+    population).
 
     The ego starts at the recorded position and speed of step 0, the previous action at the recorded
     acceleration. Each step: gap and headway from the simulated ego (Eq. 1), headway capped at

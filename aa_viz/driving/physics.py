@@ -1,8 +1,11 @@
-"""Longitudinal kinematics shared by the closed-loop rollouts and the RL environment: the paper's
-linear motion model (Eq. 12) and the gap/headway of an ego behind its leader (Eq. 1-2)."""
+"""The paper's linear motion model (Eq. 12) and the gap and headway (Eq. 1-2) of an ego behind
+its leader, on numpy arrays, torch tensors or floats.
+
+Shared by the closed-loop drives (aa_viz.driving.drive) and the RL environment."""
 
 from __future__ import annotations
 
+from types import ModuleType
 from typing import TypeVar
 
 import numpy as np
@@ -11,7 +14,13 @@ import torch
 Array = TypeVar("Array", np.ndarray, torch.Tensor, float)
 
 MIN_SPEED_FOR_HEADWAY = 0.1
-"""[m/s] headway = gap / max(v, this), so a stopped ego has a large but finite headway. Our choice."""
+"""[m/s] headway = gap / max(v, this), so a stopped ego has a large but finite headway.
+Our choice."""
+
+
+def ops(x) -> ModuleType:
+    """The array library that computes on `x`: torch for a tensor, numpy for anything else."""
+    return torch if isinstance(x, torch.Tensor) else np
 
 
 def motion_step(x: Array, v: Array, a: Array, dt: float) -> tuple[Array, Array]:
@@ -22,7 +31,8 @@ def motion_step(x: Array, v: Array, a: Array, dt: float) -> tuple[Array, Array]:
 
 
 def gap(lead_x: Array, ego_x: Array, lead_length: Array, ego_length: Array) -> Array:
-    """[m] bumper-to-bumper distance between centre positions x (m) of vehicles of the given lengths."""
+    """[m] bumper-to-bumper distance between centre positions x (m) of vehicles of the given
+    lengths."""
     return lead_x - ego_x - 0.5 * (lead_length + ego_length)
 
 

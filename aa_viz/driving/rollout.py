@@ -1,5 +1,8 @@
-"""Closed-loop rollouts: a controller drives the ego behind the recorded leader by the paper's
-motion model (Eq. 12), batched over all traces with torch, returned as the ROLLOUT table."""
+"""The ROLLOUT table: a controller's closed-loop drive (or the recorded human drive) over all
+traces of a batch, step by step with its jerk, reward terms and cost.
+
+The drive itself is aa_viz.driving.drive.drive; the IDM, Gipps and DNN controllers are in
+aa_viz.predictors.controllers."""
 
 from __future__ import annotations
 
@@ -10,7 +13,7 @@ import torch
 from aa_viz.config import EnvConfig
 from aa_viz.data.batches import TraceBatch
 from aa_viz.driving import rewards
-from aa_viz.driving.drive import DEFAULT_ENV, FEATURES, TRACKED, Controller, drive, leader_features
+from aa_viz.driving.drive import DEFAULT_ENV, TRACKED, Controller, drive, leader_features, predict
 from data_adapters.schema import ROLLOUT
 
 DEFAULT_REWARD = rewards.RewardConfig()
@@ -25,8 +28,7 @@ def _predicted(
         "ego_v": ego_v,
         "headway": hw.clamp(max=env.headway_cap),
     }
-    with torch.no_grad():
-        return model(torch.stack([feats[f] for f in FEATURES], dim=-1))
+    return predict(model, feats)
 
 
 def rollout_frame(
@@ -39,8 +41,9 @@ def rollout_frame(
     env: EnvConfig = DEFAULT_ENV,
     reward: rewards.RewardConfig = DEFAULT_REWARD,
 ) -> pl.DataFrame:
-    """The ROLLOUT table of tracked [N, T] tensors: jerk = (a_k - a_{k-1}) / dt with a_{-1} the recorded
-    acceleration of step 0; r_h against `predictor` at the rollout's own states (null without one)."""
+    """The ROLLOUT table of tracked [N, T] tensors: jerk = (a_k - a_{k-1}) / dt with a_{-1} the
+    recorded acceleration of step 0; r_h against `predictor` at the rollout's own states (null
+    without one)."""
     a = track["ego_a"]
     jerk = torch.diff(a, dim=1, prepend=batch["ego_a"][:, :1]) / dt
     columns = {
@@ -94,6 +97,7 @@ def human_rollout(
     env: EnvConfig = DEFAULT_ENV,
     reward: rewards.RewardConfig = DEFAULT_REWARD,
 ) -> pl.DataFrame:
-    """The recorded drive itself as controller "human", with rewards computed as for any controller."""
+    """The recorded drive itself as controller "human", with rewards computed as for any
+    controller."""
     track = {name: batch[name] for name in TRACKED}
     return rollout_frame(batch, track, "human", style, dt, predictor, env, reward)

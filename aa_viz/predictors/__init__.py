@@ -1,2 +1,5 @@
-"""Acceleration predictors of one driving style: IDM and Gipps (classical, calibratable) and the
-per-style DNN regressor of the paper (Sec. III-B); each maps a car-following state to m/s^2."""
+"""Acceleration predictors of a driving style: IDM and Gipps (classical, calibrated per style) and
+the paper's per-style DNN regressor (Sec. III-B), each mapping a car-following state to m/s^2.
+
+Also their fitting, saving and loading per run folder, their use as closed-loop controllers, their
+evaluation (open loop as in Table II, closed loop, cross-style) and synthetic IDM traces."""

@@ -26,7 +26,8 @@ from data_adapters.io import write_text_atomic
 FORMAT = "aa-viz-calibration/1"
 KINDS = {"idm": (idm.IDMParams, idm.PARAM_NAMES), "gipps": (gipps.GippsParams, gipps.PARAM_NAMES)}
 BOUNDS = {
-    # [m/s] v0, [s] T, [m] s0, [m/s^2] a, [m/s^2] b. Our choice: wide around plausible highway values.
+    # [m/s] v0, [s] T, [m] s0, [m/s^2] a, [m/s^2] b. Our choice: wide around plausible highway
+    # values.
     "idm": ((10.0, 50.0), (0.2, 4.0), (0.0, 10.0), (0.1, 5.0), (0.1, 8.0)),
     # [m/s] v0, [s] tau, [m] s0, [m/s^2] a, [m/s^2] b, [m/s^2] b_lead. Our choice.
     "gipps": ((10.0, 50.0), (0.08, 2.5), (0.0, 10.0), (0.1, 5.0), (0.5, 10.0), (0.5, 10.0)),
@@ -82,7 +83,8 @@ def open_loop_loss(kind: str, rows: dict[str, torch.Tensor], chunk_cells: int = 
 
 
 def closed_loop_loss(kind: str, batch: TraceBatch, dt: float = 0.08):
-    """loss(pop [P, D]) -> [P] RMSE [m] of the simulated gap vs the recorded gap over all real steps."""
+    """loss(pop [P, D]) -> [P] RMSE [m] of the simulated gap vs the recorded gap over all real
+    steps."""
 
     def loss(pop: np.ndarray) -> np.ndarray:
         p = torch.as_tensor(np.atleast_2d(pop), dtype=torch.float64)
@@ -101,7 +103,8 @@ def closed_loop_loss(kind: str, batch: TraceBatch, dt: float = 0.08):
 def _search(
     kind: str, search_loss, polish_loss, cfg: CalibrationConfig, progress: bool
 ) -> tuple[np.ndarray, float]:
-    """Differential evolution on `search_loss` within BOUNDS, then bounded Nelder-Mead on `polish_loss`."""
+    """Differential evolution on `search_loss` within BOUNDS, then bounded Nelder-Mead on
+    `polish_loss`."""
     bounds = BOUNDS[kind]
     bar = tqdm(total=cfg.generations, desc=f"fit {kind}", disable=not progress, leave=False)
 
@@ -142,8 +145,9 @@ def _params(kind: str, x: np.ndarray):
 def fit_open_loop(
     kind: str, rows: pl.DataFrame, cfg: CalibrationConfig = DEFAULT_CFG, progress: bool = True
 ) -> Calibration:
-    """Fit `kind` to minimise the MAE [m/s^2] between its and the measured ego acceleration on `rows`
-    (columns ego_v, gap, rel_v, ego_a). The global stage runs on a random subset of cfg.search_rows."""
+    """Fit `kind` to minimise the MAE [m/s^2] between its and the measured ego acceleration on
+    `rows` (columns ego_v, gap, rel_v, ego_a). The global stage runs on a random subset of
+    cfg.search_rows."""
     _check_kind(kind)
     start = time.perf_counter()
     rows = rows.select("ego_v", "gap", "rel_v", "ego_a").drop_nulls()
@@ -152,10 +156,11 @@ def fit_open_loop(
             f"rows for {kind}", "none left after dropping nulls", "tag data for this style first"
         )
     subset = rows.sample(min(cfg.search_rows, rows.height), seed=cfg.seed)
-    # float32 rows (sums in float64) halve the time of each evaluation on 1 M rows
-    as_tensors = lambda f: {
-        c: torch.from_numpy(f[c].to_numpy().astype(np.float32)) for c in f.columns
-    }
+
+    # float32 rows (sums in float64): each evaluation moves half the bytes of float64 rows
+    def as_tensors(f: pl.DataFrame) -> dict[str, torch.Tensor]:
+        return {c: torch.from_numpy(f[c].to_numpy().astype(np.float32)) for c in f.columns}
+
     x, loss = _search(
         kind,
         open_loop_loss(kind, as_tensors(subset)),
@@ -171,8 +176,8 @@ def fit_open_loop(
 def fit_closed_loop(
     kind: str, batch: TraceBatch, cfg: CalibrationConfig = DEFAULT_CFG, progress: bool = True
 ) -> Calibration:
-    """Fit `kind` to minimise the RMSE [m] of the simulated gap along `batch` (at most cfg.search_traces
-    traces, a seeded random subset, for both stages)."""
+    """Fit `kind` to minimise the RMSE [m] of the simulated gap along `batch` (at most
+    cfg.search_traces traces, a seeded random subset, for both stages)."""
     _check_kind(kind)
     start = time.perf_counter()
     if batch.n > cfg.search_traces:
@@ -205,7 +210,8 @@ def save_calibration(path: str | Path, cal: Calibration, style: str = "", **meta
 
 
 def load_calibration(path: str | Path) -> Calibration:
-    """Read a file written by save_calibration; ModelFileError for a missing, corrupt or foreign file."""
+    """Read a file written by save_calibration; ModelFileError for a missing, corrupt or foreign
+    file."""
     path = Path(path)
     fix = "refit it with `aa-viz fit RUN`"
     doc = read_model_json(path, "calibration", FORMAT, fix)

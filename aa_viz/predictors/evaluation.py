@@ -10,7 +10,6 @@ from tqdm import tqdm
 from aa_viz import paper
 from aa_viz.config import STYLES
 from aa_viz.data.batches import TraceBatch
-from aa_viz.data.splits import with_split
 from aa_viz.driving.drive import FEATURES
 from aa_viz.driving.rollout import human_rollout, simulate
 from aa_viz.errors import RunError
@@ -21,8 +20,8 @@ from aa_viz.predictors.style_predictors import (
     StylePredictors,
     check_styles,
     load_predictors,
+    regressor_rows,
     style_batch,
-    style_rows,
 )
 from aa_viz.runs import Run
 
@@ -41,8 +40,8 @@ PAPER_MAE = pl.DataFrame(
 
 
 def open_loop_predictions(rows: pl.DataFrame, preds: StylePredictors) -> pl.DataFrame:
-    """Per row and model the predicted acceleration [m/s^2] (long: model, ego_a, pred). The classical
-    models are not clipped here: this is the model's own prediction, as in Table II."""
+    """Per row and model the predicted acceleration [m/s^2] (long: model, ego_a, pred). The
+    classical models are not clipped here: this is the model's own prediction, as in Table II."""
     ego_v, gap, rel_v = (rows[c].to_numpy() for c in ("ego_v", "gap", "rel_v"))
     pred = {
         "dnn": preds.dnn.predict(rows).astype(np.float64),
@@ -57,7 +56,8 @@ def open_loop_predictions(rows: pl.DataFrame, preds: StylePredictors) -> pl.Data
 
 
 def open_loop_metrics(predictions: pl.DataFrame) -> pl.DataFrame:
-    """MAE, share of rows with |error| < ERROR_THRESHOLD and 80th-percentile |error| per (style, model)."""
+    """MAE, share of rows with |error| < ERROR_THRESHOLD and 80th-percentile |error| per
+    (style, model)."""
     err = (pl.col("pred") - pl.col("ego_a")).abs()
     return (
         predictions.group_by("style", "model", maintain_order=True)
@@ -100,7 +100,8 @@ def trace_metrics(rollouts: pl.DataFrame) -> pl.DataFrame:
 
 
 def summarize(per_trace: pl.DataFrame, by=("style", "controller")) -> pl.DataFrame:
-    """Aggregate of trace_metrics: means over traces, the lowest minimum headway, traces that collided."""
+    """Aggregate of trace_metrics: means over traces, the lowest minimum headway, traces that
+    collided."""
     means = ["spacing_rmse", "speed_rmse", "headway_rmse", "headway_bias", "rms_jerk"]
     return per_trace.group_by(*by, maintain_order=True).agg(
         pl.len().alias("n_traces"),
@@ -111,7 +112,8 @@ def summarize(per_trace: pl.DataFrame, by=("style", "controller")) -> pl.DataFra
 
 
 def closed_loop(batch: TraceBatch, style: str, preds: StylePredictors) -> pl.DataFrame:
-    """ROLLOUT rows of human, idm, idm_mae, gipps and dnn on the style's test traces (r_h vs its DNN)."""
+    """ROLLOUT rows of human, idm, idm_mae, gipps and dnn on the style's test traces (r_h vs its
+    DNN)."""
     controllers = {
         "idm": idm_controller(preds.idm),
         "idm_mae": idm_controller(preds.idm_mae),
@@ -127,7 +129,8 @@ def closed_loop(batch: TraceBatch, style: str, preds: StylePredictors) -> pl.Dat
 
 
 def cross_style(batches: dict[str, TraceBatch], preds: dict[str, StylePredictors]) -> pl.DataFrame:
-    """Each style's DNN driving each style's test traces, summarised per (regressor_style, trace_style)."""
+    """Each style's DNN driving each style's test traces, summarised per (regressor_style,
+    trace_style)."""
     rows = []
     for reg_style, p in preds.items():
         for trace_style, batch in batches.items():
@@ -152,8 +155,7 @@ def evaluate_predictors(run: Run, styles=STYLES, progress: bool = True) -> dict[
     preds = {s: load_predictors(run, s) for s in styles}
     predictions, rollouts, batches = [], [], {}
     for style in tqdm(styles, desc="evaluate", disable=not progress, leave=False):
-        cfg = preds[style].dnn.cfg
-        rows = with_split(style_rows(tags, style), splits, cfg.split_by, cfg.split, cfg.seed)
+        rows = regressor_rows(tags, splits, style, preds[style].dnn.cfg)
         test = rows.filter(pl.col("split") == "test").drop_nulls(
             [*FEATURES, "ego_a", "gap", "rel_v"]
         )

@@ -1,12 +1,11 @@
 """The Intelligent Driver Model (Treiber, Hennecke and Helbing 2000) as a pure, vectorised function
-on numpy arrays or torch tensors, with the per-style parameter presets used as the paper's baseline."""
+on numpy arrays or torch tensors, with the per-style parameter presets of the paper's baseline."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-import torch
+from aa_viz.driving.physics import ops
 
 GAP_FLOOR = 0.1
 """[m] the interaction term uses max(gap, GAP_FLOOR). At gap <= 0 (touching or overlapping, a
@@ -45,17 +44,13 @@ PARAM_NAMES = ("v0", "T", "s0", "a", "b")
 """The IDM parameters that calibration fits (delta stays at 4)."""
 
 
-def _ops(x):
-    return torch if isinstance(x, torch.Tensor) else np
-
-
 def idm_terms(ego_v, gap, rel_v, v0, T, s0, a, b, delta=4.0):
     """IDM acceleration [m/s^2] from arrays; parameters may be arrays that broadcast with the state
     (e.g. a population [P, 1] against rows [N]), which is how calibration evaluates many at once.
 
     a_IDM = a [1 - (v / v0)^delta - (s* / s)^2], s* = s0 + max(0, v T + v dv / (2 sqrt(a b))),
     with approach rate dv = -rel_v = ego_v - lead_v and s = max(gap, GAP_FLOOR)."""
-    xp = _ops(ego_v)
+    xp = ops(ego_v)
     dv = -rel_v
     s_star = s0 + xp.maximum(ego_v * T + ego_v * dv / (2.0 * (a * b) ** 0.5), ego_v * 0.0)
     s = xp.maximum(gap, gap * 0.0 + GAP_FLOOR)

@@ -1,5 +1,7 @@
 """The per-style DNN acceleration regressor (paper Sec. III-B, Eq. 3-4, Table I): an MLP from the
-eight Eq. (3) inputs to ego acceleration, trained with MAE loss and early stopping, saved as safetensors + JSON."""
+eight Eq. (3) inputs to ego acceleration, trained with MAE loss and early stopping.
+
+Saved as safetensors (weights, scaler) beside a JSON file (config, features, meta)."""
 
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from tqdm import tqdm
 from aa_viz.config import RegressorConfig
 from aa_viz.driving.drive import FEATURES
 from aa_viz.errors import ModelFileError, OptionError
-from aa_viz.predictors.model_files import read_model_json
+from aa_viz.predictors.model_files import config_from_json, read_model_json
 from data_adapters.io import atomic_path, write_text_atomic
 
 TARGET = "ego_a"
@@ -48,7 +50,8 @@ class Regressor(torch.nn.Module):
         )
 
     def forward(self, x_raw: torch.Tensor) -> torch.Tensor:
-        """[N, 8] raw inputs in FEATURES order (float32 or float64) -> [N] m/s^2 in the input's dtype."""
+        """[N, 8] raw inputs in FEATURES order (float32 or float64) -> [N] m/s^2 in the input's
+        dtype."""
         z = (x_raw.to(torch.float32) - self.mean) / self.std
         return self.net(z).squeeze(-1).to(x_raw.dtype)
 
@@ -63,7 +66,8 @@ class Regressor(torch.nn.Module):
 
     # --- files -----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        """Write `<path>.safetensors` (weights and scaler) and `<path>.json` (config, scaler, features, meta)."""
+        """Write `<path>.safetensors` (weights and scaler) and `<path>.json` (config, scaler,
+        features, meta)."""
         stem = Path(path).with_suffix("")
         doc = {
             "format": FORMAT,
@@ -79,13 +83,12 @@ class Regressor(torch.nn.Module):
 
     @classmethod
     def load(cls, path: str | Path) -> Regressor:
-        """Read a model written by `save` (eval mode); ModelFileError for a missing, corrupt or foreign file."""
+        """Read a model written by `save` (eval mode); ModelFileError for a missing, corrupt or
+        foreign file."""
         stem = Path(path).with_suffix("")
         doc = _read_doc(stem.with_suffix(".json"))
         try:
-            cfg = RegressorConfig(
-                **{k: tuple(v) if isinstance(v, list) else v for k, v in doc["config"].items()}
-            )
+            cfg = config_from_json(RegressorConfig, doc["config"])
             model = cls(cfg, doc["scaler"]["mean"], doc["scaler"]["std"], doc.get("meta"))
             model.load_state_dict(load_file(str(stem.with_suffix(".safetensors"))))
         except (OSError, SafetensorError, RuntimeError, TypeError, KeyError, ValueError) as err:

@@ -41,14 +41,24 @@ def check_styles(styles) -> tuple[str, ...]:
 
 
 def style_rows(tags: pl.DataFrame, style: str) -> pl.DataFrame:
-    """The rows tagged with `style` (the paper's "driver behavior dataset"; a row may carry two tags)."""
+    """The rows tagged with `style` (the paper's "driver behavior dataset"; a row may carry two
+    tags)."""
     return tags.filter(pl.col(f"is_{style}"))
+
+
+def regressor_rows(
+    tags: pl.DataFrame, splits: pl.DataFrame, style: str, cfg: RegressorConfig
+) -> pl.DataFrame:
+    """The `style` rows with the split column its regressor is trained and tested on (as cfg's
+    split_by, split and seed say)."""
+    return with_split(style_rows(tags, style), splits, cfg.split_by, cfg.split, cfg.seed)
 
 
 def style_traces(
     trace_styles: pl.DataFrame, splits: pl.DataFrame, style: str, split: str
 ) -> list[str]:
-    """Ids of the `style` traces in `split` (closed loop, RL agents): aa_viz.splits.style_trace_ids."""
+    """Ids of the `style` traces in `split` (closed loop, RL agents):
+    aa_viz.data.splits.style_trace_ids."""
     return style_trace_ids(splits, trace_styles, style)[split]
 
 
@@ -59,7 +69,8 @@ def style_batch(
     style: str,
     split: str,
 ) -> TraceBatch | None:
-    """The TraceBatch of the `style` traces in `split` (rows from `tags`), or None when there are none."""
+    """The TraceBatch of the `style` traces in `split` (rows from `tags`), or None when there are
+    none."""
     ids = style_traces(trace_styles, splits, style, split)
     return batch_traces(tags, ids) if ids else None
 
@@ -116,15 +127,15 @@ def train_regressors(
     profile: str = "paper",
     progress: bool = True,
 ) -> dict[str, tuple[Regressor, pl.DataFrame]]:
-    """Train and save `models/dnn_<style>` and `regressor_history_<style>.parquet` per style of `configs`
-    (e.g. regressor_preset(style, profile)); rows split as each config's split_by says; records the
-    manifest step."""
+    """Train and save `models/dnn_<style>` and `regressor_history_<style>.parquet` per style of
+    `configs` (e.g. regressor_preset(style, profile)); rows split as each config's split_by says;
+    records the manifest step."""
     tags = run.read("tags", "aa-viz train-regressors")
     splits = ensure_splits(run)
     out = {}
     check_styles(configs)
     for style, cfg in configs.items():
-        rows = with_split(style_rows(tags, style), splits, cfg.split_by, cfg.split, cfg.seed)
+        rows = regressor_rows(tags, splits, style, cfg)
         model, history = train_regressor(rows, cfg, style=style, progress=progress)
         model.meta["profile"] = profile
         model.save(model_path(run, "dnn", style, ".json"))

@@ -1,5 +1,7 @@
 """Car-following traces driven by IDM with known per-style parameters behind a randomly varying
-leader, as `tags` and `trace_styles` tables: ground truth for calibration checks, tests and benchmarks."""
+leader, as `tags` and `trace_styles` tables.
+
+Ground truth for calibration checks, tests and benchmarks."""
 
 from __future__ import annotations
 
@@ -19,7 +21,8 @@ LENGTH = 4.5
 def _leader(
     n: int, steps: int, dt: float, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Leader speed [m/s], acceleration [m/s^2] and position [m], [n, steps]: two random sinusoids."""
+    """Leader speed [m/s], acceleration [m/s^2] and position [m], [n, steps]: two random
+    sinusoids."""
     t = np.arange(steps) * dt
     amp = rng.uniform(0.2, 0.8, (n, 2, 1))
     period = rng.uniform(8.0, 30.0, (n, 2, 1))
@@ -39,8 +42,9 @@ def idm_tags(
     noise: float = 0.05,
     params: dict[str, IDMParams] | None = None,
 ) -> tuple[pl.DataFrame, pl.DataFrame]:
-    """(`tags`, `trace_styles`): trace i is driven by the IDM of style STYLES[i % 3] (IDM_PRESETS or
-    `params`) from its equilibrium gap; the recorded ego_a carries Gaussian noise of sd `noise` [m/s^2]."""
+    """(`tags`, `trace_styles`): trace i is driven by the IDM of style STYLES[i % 3] (IDM_PRESETS
+    or `params`) from its equilibrium gap; the recorded ego_a carries Gaussian noise of sd `noise`
+    [m/s^2]."""
     params = params or IDM_PRESETS
     rng = np.random.default_rng(seed)
     styles = [STYLES[i % 3] for i in range(n_traces)]

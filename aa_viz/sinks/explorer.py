@@ -66,7 +66,8 @@ class ExplorerConfig:
     headway_bin: float = 0.05
     """[s] headway bin width. Our choice."""
     max_trace_points: int = 2000
-    """[samples] most points per series sent to the browser; longer traces are thinned. Our choice."""
+    """[samples] most points per series sent to the browser; longer traces are thinned. Our
+    choice."""
     max_trace_choices: int = 500
     """[traces] most matches the trace picker lists at once. Our choice."""
 
@@ -113,7 +114,8 @@ def _edges(lo: float, hi: float, width: float) -> np.ndarray:
 
 # --- opening runs ---------------------------------------------------------------------------
 def open_run(path: str | Path) -> Run:
-    """The run at `path` with its `tags` and `trace_styles` tables, or RunError saying what to run."""
+    """The run at `path` with its `tags` and `trace_styles` tables, or RunError saying what to
+    run."""
     run = Run.open(path)
     for table in ("tags", "trace_styles"):
         run.scan(table, needed_by="the explorer")
@@ -123,8 +125,8 @@ def open_run(path: str | Path) -> Run:
 # --- the Styles page --------------------------------------------------------------------------
 def load_view(path: str | Path) -> pl.DataFrame:
     """The run's tags (VIEW_COLUMNS) with each row's trace `label` joined ("unlabelled" if null).
-    Ids, classes and labels are Categorical: at highD scale (millions of rows) that halves the
-    load time and makes the filters and distinct values cheap."""
+    Ids, classes and labels are Categorical: each distinct value is stored once, which keeps
+    loading, filtering and listing distinct values cheap at highD scale (millions of rows)."""
     run = open_run(path)
     categorical = [
         pl.col(c).cast(pl.Categorical) for c in ("recording_id", "trace_id", "vehicle_class")

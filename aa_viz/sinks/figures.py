@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from aa_viz.config import STYLES
 from aa_viz.driving.rewards import RewardConfig, comfort, human_similarity
-from aa_viz.sinks.palette import CONTROLLER_COLORS, LEAD_COLOR, STYLE_COLORS
+from aa_viz.sinks.palette import CONTROLLER_COLORS, STYLE_COLORS
 from aa_viz.styles.statistics import pdf_support
 
 RC = {
@@ -79,7 +79,8 @@ def _pdf_panel(ax, pdf: pl.DataFrame, xlabel: str, modes: dict[str, float] | Non
 
 
 def style_pdfs(accel_pdf: pl.DataFrame, headway_pdf: pl.DataFrame, summary: pl.DataFrame) -> Figure:
-    """Fig. catAnalysis: acceleration (top) and headway (bottom) PDFs per style; dotted lines at the modes."""
+    """Fig. catAnalysis: acceleration (top) and headway (bottom) PDFs per style; dotted lines at
+    the modes."""
     modes = {r["style"]: r for r in summary.iter_rows(named=True)}
     with style():
         fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.0, 5.4), layout="constrained")
@@ -100,7 +101,8 @@ def style_pdfs(accel_pdf: pl.DataFrame, headway_pdf: pl.DataFrame, summary: pl.D
 def predictor_errors(
     open_loop: pl.DataFrame, paper: dict[str, dict[str, float]] | None = None
 ) -> Figure:
-    """Table II as bars: open-loop MAE per style and model (log scale); paper values as black ticks."""
+    """Table II as bars: open-loop MAE per style and model (log scale); paper values as black
+    ticks."""
     models = [
         m for m in ("dnn", "idm", "idm_mae", "gipps") if m in set(open_loop["model"].to_list())
     ]
@@ -176,7 +178,8 @@ def driver_predictions(rollouts: pl.DataFrame, traces: dict[str, str]) -> Figure
 
 
 def reward_components(cfg: RewardConfig = RewardConfig()) -> Figure:
-    """Fig. rewardtrend: r_h against xi = |a - a_pred| (left) and the 4PL comfort r_c against jerk (right)."""
+    """Fig. rewardtrend: r_h against xi = |a - a_pred| (left) and the 4PL comfort r_c against
+    jerk (right)."""
     xi = np.linspace(0.0, 3.0, 301)
     jerk = np.linspace(-10.0, 10.0, 401)
     with style():
@@ -191,7 +194,8 @@ def reward_components(cfg: RewardConfig = RewardConfig()) -> Figure:
 
 
 def training_curves(evals: pl.DataFrame) -> Figure:
-    """Fig. learning: evaluation return (top) and lambda / 1 - lambda (bottom) per style over episodes.
+    """Fig. learning: evaluation return (top) and lambda / 1 - lambda (bottom) per style over
+    episodes.
 
     `evals`: one row per evaluation of a C-DRL agent, columns style, episode, return, lambda."""
     styles = [s for s in STYLES if s in set(evals["style"].to_list())]
@@ -220,10 +224,10 @@ def training_curves(evals: pl.DataFrame) -> Figure:
 
 
 def inference(rollouts: pl.DataFrame, style_name: str, trace_id: str, omega: float = 1.0) -> Figure:
-    """Figs. aggDriver / nrmlDriver / consDriver: headway, acceleration (agent vs regressor vs human)
-    and the human-similarity reward of the C-DRL agent on one held-out trace; Ego_DRL where present.
-    The regressor's series is its own closed-loop drive of the trace (controller "dnn"); r_h already
-    scores the agent against the regressor's prediction at the agent's own state."""
+    """Figs. aggDriver / nrmlDriver / consDriver: headway, acceleration (agent vs regressor vs
+    human) and the human-similarity reward of the C-DRL agent on one held-out trace; Ego_DRL where
+    present. The regressor's series is its own closed-loop drive of the trace (controller "dnn");
+    r_h already scores the agent against the regressor's prediction at the agent's own state."""
     controllers = [
         c
         for c in ("human", "dnn", "cdrl", "ego_drl")
@@ -252,7 +256,8 @@ def inference(rollouts: pl.DataFrame, style_name: str, trace_id: str, omega: flo
 
 
 def cross_style_matrix(cross: pl.DataFrame, value: str = "headway_rmse") -> Figure:
-    """Each style's regressor (rows) driving each style's traces (columns): mean `value` as a heatmap."""
+    """Each style's regressor (rows) driving each style's traces (columns): mean `value` as a
+    heatmap."""
     grid = np.full((len(STYLES), len(STYLES)), np.nan)
     for r in cross.iter_rows(named=True):
         if r["regressor_style"] in STYLES and r["trace_style"] in STYLES:
@@ -282,7 +287,6 @@ def cross_style_matrix(cross: pl.DataFrame, value: str = "headway_rmse") -> Figu
 
 __all__ = [
     "CONTROLLER_LABELS",
-    "LEAD_COLOR",
     "RC",
     "cross_style_matrix",
     "driver_predictions",

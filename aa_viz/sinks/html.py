@@ -1,5 +1,5 @@
 """Self-contained HTML for the report: tables from DataFrames, figures embedded as base64 PNG,
-sections with notes. Pure string building; `gallery/report.py` decides what goes in."""
+sections with notes. Pure string building; `gallery/build_report.py` decides what goes in."""
 
 from __future__ import annotations
 
@@ -12,17 +12,20 @@ from typing import Any
 
 import polars as pl
 
-CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;margin:2rem auto;
-padding:0 1rem;color:#222;line-height:1.45}
-h1{font-size:1.6rem}h2{border-bottom:1px solid #ddd;padding-bottom:.2rem;margin-top:2.2rem}
-table{border-collapse:collapse;margin:.6rem 0 1rem;font-size:.85rem}
-th,td{border:1px solid #ddd;padding:.25rem .5rem;text-align:right}th{background:#f4f4f4}
-td.s,th.s{text-align:left}.paper{background:#fff8e6}figure{margin:1rem 0}
-figcaption{font-size:.85rem;color:#555}img{max-width:100%}.note{font-size:.85rem;color:#555}
-.missing{color:#a33}pre{background:#f6f6f6;padding:.6rem;overflow:auto;font-size:.75rem;max-height:30rem}
-nav a{margin-right:.8rem}
-"""
+CSS = (
+    "\n"
+    "body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;"
+    "margin:2rem auto;\n"
+    "padding:0 1rem;color:#222;line-height:1.45}\n"
+    "h1{font-size:1.6rem}h2{border-bottom:1px solid #ddd;padding-bottom:.2rem;margin-top:2.2rem}\n"
+    "table{border-collapse:collapse;margin:.6rem 0 1rem;font-size:.85rem}\n"
+    "th,td{border:1px solid #ddd;padding:.25rem .5rem;text-align:right}th{background:#f4f4f4}\n"
+    "td.s,th.s{text-align:left}.paper{background:#fff8e6}figure{margin:1rem 0}\n"
+    "figcaption{font-size:.85rem;color:#555}img{max-width:100%}.note{font-size:.85rem;color:#555}\n"
+    ".missing{color:#a33}pre{background:#f6f6f6;padding:.6rem;overflow:auto;font-size:.75rem;"
+    "max-height:30rem}\n"
+    "nav a{margin-right:.8rem}\n"
+)
 
 
 def _cell(value: Any) -> tuple[str, str]:
@@ -103,7 +106,8 @@ def render(title: str, sections: list[Section], footer: str = "") -> str:
         for s in sections
     )
     return (
-        f'<!doctype html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>'
+        '<!doctype html><html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(title)}</title>"
         f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1><nav>{nav}</nav>{body}"
         f'<footer class="note">{html.escape(footer)}</footer></body></html>'
     )

@@ -30,14 +30,16 @@ CONTROLLER_COLORS: dict[str, str] = {
     "cdrl": "#0072B2",
     "ego_drl": "#D55E00",
 }
-"""hex colour of each controller of the ROLLOUT table (Okabe–Ito, no black: Rerun's viewer is dark)."""
+"""hex colour of each controller of the ROLLOUT table (Okabe–Ito, no black: Rerun's viewer is
+dark)."""
 
 LEAD_COLOR = "#999999"
 """grey for the leading vehicle in rollout views."""
 
 
 def hex_to_rgb(hex_code: str) -> tuple[int, int, int]:
-    """'#RRGGBB' as 0-255 RGB."""
+    """'#RRGGBB' as 0-255 RGB, for Rerun, viser and other sinks that take integer colours (a
+    style's: `hex_to_rgb(style_color(style))`)."""
     code = hex_code.lstrip("#")
     return (int(code[0:2], 16), int(code[2:4], 16), int(code[4:6], 16))
 
@@ -45,12 +47,6 @@ def hex_to_rgb(hex_code: str) -> tuple[int, int, int]:
 def style_color(style: str | None) -> str:
     """Hex colour of `style`; grey for None or an unknown name."""
     return STYLE_COLORS.get(style or "", UNLABELLED_COLOR)
-
-
-def style_rgb(style: str | None) -> tuple[int, int, int]:
-    """The same colour as 0-255 RGB, for Rerun and other sinks that take integer colours."""
-    hex_code = style_color(style).lstrip("#")
-    return (int(hex_code[0:2], 16), int(hex_code[2:4], 16), int(hex_code[4:6], 16))
 
 
 __all__ = [
@@ -62,5 +58,4 @@ __all__ = [
     "UNLABELLED_COLOR",
     "hex_to_rgb",
     "style_color",
-    "style_rgb",
 ]

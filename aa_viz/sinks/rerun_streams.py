@@ -52,7 +52,8 @@ def rrd_stream(
 
 
 def time_columns(frame: pl.DataFrame, sequence: str) -> list[rr.TimeColumn]:
-    """The two timelines of a series: `sequence` (ints from column `frame`) and `time` (from `t` [s])."""
+    """The two timelines of a series: `sequence` (ints from column `frame`) and `time` (from `t`
+    [s])."""
     return [
         rr.TimeColumn(sequence, sequence=frame["frame"].to_numpy()),
         rr.TimeColumn("time", duration=frame["t"].to_numpy()),
@@ -84,8 +85,9 @@ def send_boxes(
     colors: np.ndarray | None = None,
     labels: list[str] | None = None,
 ) -> None:
-    """Send boxes (frame, t, x, y, length, width; sorted by frame) as one Boxes2D column, partitioned
-    so each frame holds its boxes. `colors` [n, 3] and `labels` [n] are per box when given."""
+    """Send boxes (frame, t, x, y, length, width; sorted by frame) as one Boxes2D column,
+    partitioned so each frame holds its boxes. `colors` [n, 3] and `labels` [n] are per box when
+    given."""
     per_frame = boxes.group_by("frame", maintain_order=True).agg(
         pl.col("t").first(), pl.len().alias("n")
     )

@@ -1,5 +1,7 @@
-"""Rerun recordings: every controller's rollout of each chosen trace in one .rrd (road view, time
-series, events, metadata, default blueprint), dataset scenes, and live training curves."""
+"""Rerun recording of rollouts: every controller's rollout of each chosen trace in one .rrd.
+
+Per trace a road view, time series, events and metadata, laid out by a default blueprint with
+one tab per trace."""
 
 from __future__ import annotations
 
@@ -43,8 +45,9 @@ class RecordingConfig:
     """What `aa-viz record` draws and picks."""
 
     omega: float = 1.0
-    """[s] safety headway drawn as the constraint line (Eq. 6, Sec. IV-D); violation events come from
-    the rollouts' `cost` column, so keep this equal to the omega the rollouts were made with."""
+    """[s] safety headway drawn as the constraint line (Eq. 6, Sec. IV-D); violation events come
+    from the rollouts' `cost` column, so keep this equal to the omega the rollouts were made
+    with."""
     max_traces: int = 5
     """traces recorded when none are named: the first of each style in turn. Our choice."""
 
@@ -52,15 +55,17 @@ class RecordingConfig:
 def choose_traces(
     rollouts: pl.DataFrame, trace_ids: list[str] | None, max_traces: int
 ) -> list[str]:
-    """`trace_ids` checked against the rollouts, or up to `max_traces` taken from each style in turn."""
+    """`trace_ids` checked against the rollouts, or up to `max_traces` taken from each style in
+    turn."""
     have = rollouts.select("trace_id", "style").unique().sort("trace_id")
     if trace_ids:
         missing = [t for t in trace_ids if t not in set(have["trace_id"].to_list())]
         if missing:
+            examples = ", ".join(have["trace_id"].head(3).to_list())
             raise EmptySelectionError(
                 f"option --traces: {missing[0]!r}",
                 "is not in rollouts.parquet",
-                f"use trace ids of the rollouts, e.g. {', '.join(have['trace_id'].head(3).to_list())}",
+                f"use trace ids of the rollouts, e.g. {examples}",
             )
         return list(dict.fromkeys(trace_ids))
     turn = pl.int_range(pl.len()).over("style").alias("turn")
@@ -73,8 +78,8 @@ def choose_traces(
 
 
 def trace_events(rows: pl.DataFrame, omega: float) -> pl.DataFrame:
-    """Text events of one trace (frame, t, level, text): trace start and end, the first step of each
-    constraint violation (cost psi = 1) and of each collision (gap <= 0), per controller."""
+    """Text events of one trace (frame, t, level, text): trace start and end, the first step of
+    each constraint violation (cost psi = 1) and of each collision (gap <= 0), per controller."""
     rows = rows.sort("controller", "step")
     name = pl.col("controller")
     starts_violating = (pl.col("cost") > 0.5) & (
@@ -141,7 +146,8 @@ def trace_info(
     attribution: str | None,
     controllers: list[str],
 ) -> str:
-    """Markdown of a trace's static metadata: source, style, tag shares, controllers, attribution."""
+    """Markdown of a trace's static metadata: source, style, tag shares, controllers,
+    attribution."""
     lines = [
         f"# {trace_id}",
         "",
@@ -160,7 +166,8 @@ def trace_info(
 
 
 def _send_road(rec: rr.RecordingStream, root: str, scene: Scene, rows: pl.DataFrame) -> None:
-    """Lanes, each controller's ego and leader boxes, and its gap as an arrow from the ego's front."""
+    """Lanes, each controller's ego and leader boxes, and its gap as an arrow from the ego's
+    front."""
     log_lanes(rec, f"{root}/road/lanes", scene.lanes)
     for (vehicle,), boxes in scene.boxes.partition_by(
         "vehicle", as_dict=True, maintain_order=True
@@ -212,9 +219,8 @@ def _send_series(rec: rr.RecordingStream, root: str, rows: pl.DataFrame, omega: 
                 color,
                 controller,
             )
-    longest = rows.unique("step", keep="first").sort(
-        "step"
-    )  # the leader is the same for every controller
+    # The leader is the same for every controller: its series from any controller's rows.
+    longest = rows.unique("step", keep="first").sort("step")
     send_scalars(
         rec,
         f"{root}/series/headway/omega",
@@ -243,7 +249,8 @@ def _send_events(rec: rr.RecordingStream, root: str, rows: pl.DataFrame, omega: 
 
 
 def trace_view(trace_id: str, scene: Scene) -> rrb.Container:
-    """The layout of one trace: road view, metadata and events on top, a grid of time series below."""
+    """The layout of one trace: road view, metadata and events on top, a grid of time series
+    below."""
     root = f"/{entity_part(trace_id)}"
     x0, x1 = float(scene.lanes["x_min"].min()), float(scene.lanes["x_max"].max())
     y0, y1 = float(scene.lanes["y"].min()), float(scene.lanes["y"].max())
@@ -287,8 +294,9 @@ def record_rollouts(
     config: RecordingConfig = RecordingConfig(),
     scene_config: SceneConfig = SceneConfig(),
 ) -> Path:
-    """Write one recording of every controller's rollout of each of `trace_ids` to `path`. `lengths`
-    holds trace_id, ego_length, lead_length [m]; `key` (e.g. the run folder) seeds the recording id."""
+    """Write one recording of every controller's rollout of each of `trace_ids` to `path`.
+    `lengths` holds trace_id, ego_length, lead_length [m]; `key` (e.g. the run folder) seeds the
+    recording id."""
     require_columns(rollouts.schema, ROLLOUT, "rollouts", check_dtypes=False)
     chosen = rollouts.filter(pl.col("trace_id").is_in(trace_ids)).sort("controller", "step")
     by_trace = {k[0]: part for k, part in chosen.partition_by("trace_id", as_dict=True).items()}

@@ -29,8 +29,9 @@ def record_run(
     config: RecordingConfig = RecordingConfig(),
     scene_config: SceneConfig = SceneConfig(),
 ) -> tuple[Path, list[str]]:
-    """Record the run's rollouts of `traces` (default: chosen by config.max_traces) to `out` (default
-    recordings/rollouts.rrd) with the trace styles and data attribution; records the manifest step."""
+    """Record the run's rollouts of `traces` (default: chosen by config.max_traces) to `out`
+    (default recordings/rollouts.rrd) with the trace styles and data attribution; records the
+    manifest step."""
     rollouts = run.read("rollouts", "aa-viz record")
     chosen = choose_traces(rollouts, traces, config.max_traces)
     out = out or run.subdir("recordings") / "rollouts.rrd"

@@ -39,7 +39,8 @@ class SceneConfig:
     """Drawing sizes that the tables do not carry. Our choices, not from the paper."""
 
     lane_width: float = 3.5
-    """[m] lateral spacing of the controller rows in a rollout scene (a typical motorway lane)."""
+    """[m] lateral spacing of the controller rows in a rollout scene (a typical motorway
+    lane)."""
     vehicle_width: float = 1.8
     """[m] box width in a rollout scene (rollouts carry lengths only)."""
     car_height: float = 1.5
@@ -53,7 +54,8 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class Scene:
-    """Boxes per frame (`boxes`, columns BOX_COLUMNS) and lane lines (`lanes`: y, x_min, x_max [m])."""
+    """Boxes per frame (`boxes`, columns BOX_COLUMNS) and lane lines (`lanes`: y, x_min, x_max
+    [m])."""
 
     boxes: pl.DataFrame
     lanes: pl.DataFrame
@@ -260,8 +262,8 @@ def scene_from_rollouts(
     trace_id: str,
     config: SceneConfig = SceneConfig(),
 ) -> Scene:
-    """Every controller's rollout of `trace_id` in the leader's frame (x - lead_x, so the scene stays
-    in view): one row of the road per controller, its ego behind a copy of the leader."""
+    """Every controller's rollout of `trace_id` in the leader's frame (x - lead_x, so the scene
+    stays in view): one row of the road per controller, its ego behind a copy of the leader."""
     rows = rollouts.filter(pl.col("trace_id") == trace_id)
     if rows.height == 0:
         raise EmptySelectionError(

@@ -20,7 +20,8 @@ from aa_viz.sinks.scene import Scene, group_color
 
 
 def record_scene(scene: Scene, path: Path, key: str) -> Path:
-    """Write a dataset scene: every vehicle as a box per frame coloured by style tag, lanes as lines."""
+    """Write a dataset scene: every vehicle as a box per frame coloured by style tag, lanes as
+    lines."""
     rgb = pl.DataFrame(
         [(g, *hex_to_rgb(group_color(g))) for g in scene.groups],
         orient="row",
@@ -28,7 +29,10 @@ def record_scene(scene: Scene, path: Path, key: str) -> Path:
     )
     boxes = scene.boxes.join(rgb, on="group", how="left")
     legend = ", ".join(f"{g}: {group_color(g)}" for g in scene.groups)
-    info = f"# {scene.title}\n\n- **vehicles**: {scene.boxes['vehicle'].n_unique()}\n- **colours**: {legend}"
+    info = (
+        f"# {scene.title}\n\n- **vehicles**: {scene.boxes['vehicle'].n_unique()}\n"
+        f"- **colours**: {legend}"
+    )
     if scene.attribution:
         info += f"\n\n## Data attribution\n\n{scene.attribution}"
     blueprint = rrb.Blueprint(

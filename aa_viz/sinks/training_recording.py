@@ -12,10 +12,7 @@ import rerun.blueprint as rrb
 
 from aa_viz.errors import OptionError
 from aa_viz.runs import Run
-from aa_viz.sinks.rerun_streams import (
-    APPLICATION_ID,
-    recording_id,
-)
+from aa_viz.sinks.rerun_streams import APPLICATION_ID, recording_id
 from data_adapters.io import atomic_path
 
 FLUSH_TIMEOUT_S = 5.0
@@ -27,9 +24,10 @@ TRAINING_CURVES = ("return", "violation_rate", "lambda")
 
 
 class TrainingRecorder:
-    """Training curves on an `episode` timeline: `training/<metric>` per episode, `eval/<metric>` per
-    evaluation. Writes `path` (atomically, on close) and/or streams live to a viewer at `connect`
-    (a gRPC URL such as rerun+http://127.0.0.1:9876/proxy); with both, one stream feeds both sinks."""
+    """Training curves on an `episode` timeline: `training/<metric>` per episode, `eval/<metric>`
+    per evaluation. Writes `path` (atomically, on close) and/or streams live to a viewer at
+    `connect` (a gRPC URL such as rerun+http://127.0.0.1:9876/proxy); with both, one stream feeds
+    both sinks."""
 
     def __init__(self, path: Path | None, connect: str | None, key: str = "train-agents") -> None:
         if path is None and connect is None:
@@ -95,8 +93,8 @@ def training_blueprint() -> rrb.Blueprint:
 def training_recorder(
     run: Run, style: str, controller: str, record: bool = True, connect: str | None = None
 ) -> TrainingRecorder:
-    """The TrainingRecorder of one agent: `recordings/training_<style>[_<controller>].rrd` when `record`,
-    streamed live to `connect` when given."""
+    """The TrainingRecorder of one agent: `recordings/training_<style>[_<controller>].rrd` when
+    `record`, streamed live to `connect` when given."""
     name = f"training_{style}.rrd" if controller == "cdrl" else f"training_{style}_{controller}.rrd"
     path = run.subdir("recordings") / name if record else None
     return TrainingRecorder(path, connect, key=f"train-agents:{style}:{controller}")

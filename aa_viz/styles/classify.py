@@ -54,7 +54,7 @@ tags less aggressively (C < N+C < N < A+N < A).
 | H3-opening-easing | theta > theta_N, nu > eps_v, d < -eps_a, nu' > eps_v | rises slowly while the ego follows | N |
 | H3-opening-matched | theta > theta_N, nu > eps_v, abs(d) <= eps_a | rises toward the conservative target | C |
 | H3-opening-leadharder | theta > theta_N, nu > eps_v, d > eps_a | rises fast toward the conservative target | C |
-"""
+"""  # noqa: E501 (Markdown table rows: a row cannot be wrapped)
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Per-style statistics of a tagged table (paper Fig. 3, Sec. IV-B): tag counts and shares,
-acceleration and headway PDFs and their modes, rows per rule leaf; and the row filters of the explorer."""
+acceleration and headway PDFs and their modes, rows per leaf; and the explorer's row filters."""
 
 from __future__ import annotations
 
@@ -23,14 +23,15 @@ DEFAULT_HEADWAY_BINS = np.round(0.1 * np.arange(51), 10)
 
 @dataclass(frozen=True)
 class StyleStats:
-    """Per-style statistics of Fig. 3 / Sec. IV-B, as tables (the app, report and CLI read these)."""
+    """Per-style statistics of Fig. 3 / Sec. IV-B, as tables (the app, report and CLI read
+    these)."""
 
     summary: pl.DataFrame
     """style, n_tags, share_of_rows, share_double_tagged, share_braking (ego_a < 0),
     share_accelerating (ego_a > 0), accel_mode [m/s^2], headway_mode [s] (bin centres)."""
     accel_pdf: pl.DataFrame
-    """style, bin_left, bin_right, bin_center [m/s^2], density [1/(m/s^2)]; integrates to 1 per style
-    over the bins (values outside the bins are left out)."""
+    """style, bin_left, bin_right, bin_center [m/s^2], density [1/(m/s^2)]; integrates to 1 per
+    style over the bins (values outside the bins are left out)."""
     headway_pdf: pl.DataFrame
     """style, bin_left, bin_right, bin_center [s], density [1/s]; as accel_pdf."""
     counts_by_rule: pl.DataFrame
@@ -101,7 +102,8 @@ def pdf_support(pdf: pl.DataFrame, share: float = 1e-3) -> tuple[float, float] |
 
 
 def _mode(pdf: pl.DataFrame, name: str) -> pl.DataFrame:
-    """Per style, the centre of the densest bin (the lowest on ties; null for a style with no tags)."""
+    """Per style, the centre of the densest bin (the lowest on ties; null for a style with no
+    tags)."""
     return (
         pdf.filter(pl.col("density") > 0)
         .group_by("style")

@@ -1,5 +1,7 @@
 """Traces page: pick a trace by searching its id, then see its headway, gap, speeds and
-accelerations over time with each action's style tags as coloured bands, and its label and shares."""
+accelerations over time with each action's style tags as coloured bands.
+
+The trace's label and style shares are shown above its charts."""
 
 from __future__ import annotations
 
