@@ -1,17 +1,80 @@
 """The `aa-viz` command line: one subcommand per pipeline step, each registered by a module in
 `aa_viz.commands`.
 
-User errors print on one line and exit with code 2."""
+User errors print on one line and exit with code 2. SIGTERM and SIGHUP stop a command the way
+Ctrl+C does (cleanups run, finished parts are kept): exit code 128 + the signal number."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import pkgutil
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 
 from aa_viz import __version__, commands
 from data_adapters.errors import InputError
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+"""Signals turned into `Stopped` (a KeyboardInterrupt), so that every `finally` and context
+manager that cleans up after Ctrl+C also runs for them."""
+
+
+class Stopped(KeyboardInterrupt):
+    """Raised in the main thread when the process receives one of STOP_SIGNALS."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _interrupt_children() -> None:
+    """Pass Ctrl+C on to this process's children (training workers, the replay server), as a
+    terminal does for its foreground processes; each cleans up and ends."""
+    try:
+        import psutil
+
+        children = psutil.Process().children()
+    except Exception:  # no psutil, or no /proc: the children end with us (PR_SET_PDEATHSIG)
+        return
+    for child in children:
+        with contextlib.suppress(Exception):
+            child.send_signal(signal.SIGINT)
+
+
+_received: list[int] = []  # the stop signals received by this process
+
+
+def _stop(signum: int, frame: object) -> None:
+    _received.append(signum)
+    _interrupt_children()
+    raise Stopped(signum)
+
+
+def _interrupt_in_native_code(err: BaseException) -> bool:
+    """Whether `err` is Ctrl+C or a stop signal raised inside a Python callback of native code,
+    which the native library (polars, through pyo3) hands back as a PanicException."""
+    text = str(err)
+    return type(err).__name__ == "PanicException" and (
+        "KeyboardInterrupt" in text or "Stopped(" in text
+    )
+
+
+@contextlib.contextmanager
+def stop_signals() -> Iterator[None]:
+    """While inside: STOP_SIGNALS raise Stopped (main thread only; elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, _stop) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,13 +96,24 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        code = args.func(args)
+        with stop_signals():
+            code = args.func(args)
     except InputError as err:
         print(f"aa-viz {args.command}: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"aa-viz {args.command}: interrupted; finished parts are kept", file=sys.stderr)
-        return 130
+    except BaseException as err:
+        if not isinstance(err, KeyboardInterrupt) and not _interrupt_in_native_code(err):
+            raise
+        signum = getattr(err, "signum", None) or (
+            _received[-1] if "Stopped(" in str(err) and _received else signal.SIGINT
+        )
+        how = (
+            "interrupted"
+            if signum == signal.SIGINT
+            else f"stopped by {signal.Signals(signum).name}"
+        )
+        print(f"aa-viz {args.command}: {how}; finished parts are kept", file=sys.stderr)
+        return 128 + signum
     return int(code or 0)
 
 

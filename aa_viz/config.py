@@ -4,13 +4,208 @@ unit and its source (equation, table or section of Selvaraj et al. 2024, or the 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import itertools
+import math
+import numbers
+import types
+import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NoReturn
 
 from aa_viz.errors import OptionError
+from data_adapters.bounds import ACCELERATION, HEADWAY, SPEED, TIME_STEP, Bound
 from data_adapters.schema import STYLES
 
 Profile = Literal["quick", "paper"]
+
+
+# --- validation ----------------------------------------------------------------------------
+# Every config checks its fields when built (from code, the command line or a saved model's
+# JSON): types first, then each value against its documented range, so that an absurd value
+# (dt = -1, a_min > a_max, NaN) is an OptionError naming the option, not NaN metrics later.
+OPTION_PREFIXES: dict[str, str] = {
+    "FollowingConfig": "",
+    "StylesConfig": "styles",
+    "TraceLabelConfig": "label",
+    "RegressorConfig": "dnn",
+    "CalibrationConfig": "fit",
+    "EnvConfig": "",
+    "SACConfig": "",
+    "AgentTrainingConfig": "",
+}
+"""The command-line prefix of each config's fields (aa_viz.commands: `--dnn-hidden` for
+RegressorConfig.hidden, `--dt` for EnvConfig.dt in train-agents and FollowingConfig.dt in
+ingest), so that an error names the option to change."""
+
+MAX_LAYER_WIDTH = 4096
+"""[units] widest hidden layer of any network (the regressor, the actor, the critics): 16 times
+the paper's widest (256, Tables I and III). A saved model asking for more is refused before
+anything is allocated (hidden=[20000, 20000, 8] would take 1.6 GB). Our choice."""
+MAX_HIDDEN_LAYERS = 8
+"""[layers] most hidden layers of any network (the paper's have 2 or 3). Our choice."""
+MAX_PARAMETERS = 10_000_000
+"""[parameters] most weights and biases of one network: 40 MB of float32 (the paper's largest,
+the 256-256-128 regressor, has about 100 k). Our choice."""
+MAX_BUFFER = 20_000_000
+"""[transitions] largest replay buffer: 20 times Table III's 1 M, 1.3 GB at 64 bytes per
+transition. Our choice."""
+MAX_POPULATION = 10_000
+"""[candidates] largest differential-evolution population per generation. Our choice."""
+
+
+class ConfigValueError(OptionError):
+    """An invalid config value, naming the option and the config field it sets (`field`), so that
+    a saved model's loader can name the field of the file instead."""
+
+    def __init__(self, config: str, field: str, problem: str, fix: str) -> None:
+        self.config, self.field = config, field
+        super().__init__(f"option {option_name(config, field)} ({config}.{field})", problem, fix)
+
+    def __reduce__(self):  # pickles with its four fields (errors cross process pools)
+        return type(self), (self.config, self.field, self.problem, self.fix)
+
+
+def option_name(config: str, name: str) -> str:
+    """The command-line option that sets field `name` of the config class named `config`."""
+    prefix = OPTION_PREFIXES.get(config, "")
+    return "--" + (f"{prefix}_{name}" if prefix else name).replace("_", "-")
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _is_number(value: Any) -> bool:
+    """A real number (numpy's included), not a boolean."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _type_problem(value: Any, hint: Any) -> str | None:
+    """What `value` should be instead, when it is not of the annotated type `hint`."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is float:
+        return None if _is_number(value) else "a number"
+    if hint is int:
+        whole = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        return None if whole else "a whole number"
+    if hint is bool:
+        return None if isinstance(value, bool) else "true or false"
+    if hint is str:
+        return None if isinstance(value, str) else "text"
+    if origin is Literal:
+        ok = any(type(value) is type(a) and value == a for a in args)
+        return None if ok else f"one of {', '.join(map(str, args))}"
+    if origin in (typing.Union, types.UnionType):
+        problems = [_type_problem(value, a) for a in args if a is not type(None)]
+        if (value is None and type(None) in args) or any(p is None for p in problems):
+            return None
+        return " or ".join(p for p in problems if p) + (" or null" if type(None) in args else "")
+    if origin is tuple:
+        element = args[0] if len(args) == 2 and args[1] is Ellipsis else None
+        plural = {float: "numbers", int: "whole numbers", str: "strings", bool: "booleans"}
+        what = f"a list of {plural.get(element, 'values')}" if element else "a list"
+        if not isinstance(value, tuple):
+            return what
+        if element is None and len(value) != len(args):
+            return f"a list of {len(args)} values"
+        kinds = [element] * len(value) if element else list(args)
+        return what if any(_type_problem(v, k) for v, k in zip(value, kinds, strict=True)) else None
+    return None
+
+
+def _fail(cfg: Any, name: str, problem: str, fix: str) -> NoReturn:
+    raise ConfigValueError(type(cfg).__name__, name, f"is {getattr(cfg, name)!r}: {problem}", fix)
+
+
+def _check_types(cfg: Any) -> None:
+    """ConfigValueError for the first field whose value is not of its annotated type."""
+    for f in dataclasses.fields(cfg):
+        problem = _type_problem(getattr(cfg, f.name), _hints(type(cfg))[f.name])
+        if problem:
+            _fail(cfg, f.name, f"must be {problem}", f"give {problem}")
+
+
+def _range_text(low: float, high: float, low_open: bool, high_open: bool, unit: str) -> str:
+    if low > -math.inf and high < math.inf and not (low_open or high_open):
+        text = f"from {low:g} to {high:g}"
+    else:
+        parts = []
+        if low > -math.inf:
+            parts.append(f"{'>' if low_open else '>='} {low:g}")
+        if high < math.inf:
+            parts.append(f"{'<' if high_open else '<='} {high:g}")
+        text = " and ".join(parts) if parts else "a finite number"
+    return f"{text} {unit}".strip()
+
+
+def _check_range(
+    cfg: Any,
+    name: str,
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str = "",
+    fix: str = "",
+    allow_inf: bool = False,
+) -> None:
+    """ConfigValueError unless field `name` (a number, or each number of a tuple) is finite (or
+    +inf where `allow_inf`) and within [low, high] (ends excluded where open)."""
+    value = getattr(cfg, name)
+    for v in value if isinstance(value, tuple) else (value,):
+        finite = math.isfinite(v) or (allow_inf and v == math.inf)
+        above = v > low if low_open else v >= low
+        below = v < high if high_open else v <= high
+        if not (finite and above and (below or (allow_inf and v == math.inf))):
+            rule = _range_text(low, high, low_open, high_open, unit)
+            finite_first = "finite and " if not math.isfinite(v) and "finite" not in rule else ""
+            _fail(cfg, name, f"must be {finite_first}{rule}", fix or f"give a value {rule}")
+
+
+def _check_bound(cfg: Any, name: str, bound: Bound, fix: str = "") -> None:
+    """ConfigValueError unless field `name` lies within the plausibility bound `bound`."""
+    _check_range(
+        cfg,
+        name,
+        bound.low,
+        bound.high,
+        low_open=bound.low_open,
+        unit=bound.unit,
+        fix=fix or f"give a {bound.quantity} {bound.describe()} ({bound.reason.split(';')[0]})",
+    )
+
+
+def mlp_parameters(n_in: int, hidden: tuple[int, ...], n_out: int) -> int:
+    """Weights and biases of a fully connected network n_in -> hidden... -> n_out."""
+    sizes = (n_in, *hidden, n_out)
+    return sum(a * b + b for a, b in itertools.pairwise(sizes))
+
+
+def _check_network(cfg: Any, name: str, n_in: int, n_out: int) -> None:
+    """ConfigValueError unless field `name` lists 1 to MAX_HIDDEN_LAYERS widths of 1 to
+    MAX_LAYER_WIDTH units, and the network has at most MAX_PARAMETERS parameters."""
+    hidden = getattr(cfg, name)
+    if not 1 <= len(hidden) <= MAX_HIDDEN_LAYERS:
+        _fail(
+            cfg,
+            name,
+            f"must list 1 to {MAX_HIDDEN_LAYERS} hidden layer widths",
+            "give e.g. 256,128,64",
+        )
+    _check_range(
+        cfg, name, 1, MAX_LAYER_WIDTH, unit="units", fix=f"give widths of 1 to {MAX_LAYER_WIDTH}"
+    )
+    count = mlp_parameters(n_in, hidden, n_out)
+    if count > MAX_PARAMETERS:
+        _fail(
+            cfg,
+            name,
+            f"gives {count:,} parameters, above the maximum {MAX_PARAMETERS:,}",
+            "give narrower or fewer layers",
+        )
 
 
 @dataclass(frozen=True)
@@ -38,6 +233,23 @@ class FollowingConfig:
     than min_duration_s is dropped. None or inf keeps whole traces; `aa-viz ingest` sets 20 s for
     the sources sample and openacc when unset. Our choice."""
 
+    def __post_init__(self) -> None:
+        _check_types(self)
+        _check_bound(self, "dt", TIME_STEP, "give the analysis step in seconds (the paper: 0.08)")
+        _check_range(self, "min_duration_s", 0.0, unit="s", fix="give seconds >= 0 (paper: 10)")
+        _check_range(self, "min_speed", 0.0, SPEED.high, unit="m/s", fix="give m/s >= 0 (paper: 6)")
+        _check_range(self, "max_gap_s", 0.0, unit="s", fix="give seconds >= 0 (default 0.3)")
+        if self.max_duration_s is not None:
+            _check_range(
+                self,
+                "max_duration_s",
+                0.0,
+                low_open=True,
+                unit="s",
+                allow_inf=True,
+                fix="give seconds > 0, or inf for whole traces",
+            )
+
 
 @dataclass(frozen=True)
 class StylesConfig:
@@ -64,6 +276,11 @@ class StylesConfig:
     Our choice (Sec. III-A: the difference anticipates the coming change of rel_v)."""
 
     def __post_init__(self) -> None:
+        _check_types(self)
+        for name in ("headway_aggressive", "headway_normal", "horizon"):
+            _check_bound(self, name, HEADWAY)
+        for name in ("rel_v_deadband", "accel_deadband"):
+            _check_range(self, name, 0.0, fix="give a finite, non-negative dead band")
         if not 0.0 < self.headway_aggressive < self.headway_normal:
             raise OptionError(
                 "options headway_aggressive / headway_normal",
@@ -90,6 +307,7 @@ class TraceLabelConfig:
     """order that breaks ties between equal largest shares. Our choice."""
 
     def __post_init__(self) -> None:
+        _check_types(self)
         if not 0.0 <= self.min_share <= 1.0:
             raise OptionError(
                 "option min_share", f"{self.min_share} is not in [0, 1]", "give a share from 0 to 1"
@@ -100,6 +318,10 @@ class TraceLabelConfig:
                 f"{','.join(self.tie_break)!r} is not an order of the three styles",
                 f"list each of {', '.join(STYLES)} once, e.g. normal,conservative,aggressive",
             )
+
+
+REGRESSOR_INPUTS = 8
+"""Inputs of the regressor: the eight Eq. (3) features (aa_viz.driving.drive.FEATURES)."""
 
 
 @dataclass(frozen=True)
@@ -131,6 +353,34 @@ class RegressorConfig:
     max_train_rows: int = 0
     """[rows] cap on training rows, a seeded random subset (0: all). Our choice; the quick profile
     sets it."""
+
+    def __post_init__(self) -> None:
+        _check_types(self)
+        _check_network(self, "hidden", REGRESSOR_INPUTS, 1)
+        if len(self.dropout) != len(self.hidden):
+            _fail(
+                self,
+                "dropout",
+                f"lists {len(self.dropout)} rates for {len(self.hidden)} hidden layers",
+                "give one dropout rate per hidden layer",
+            )
+        _check_range(self, "dropout", 0.0, 1.0, high_open=True, fix="give rates from 0 to < 1")
+        _check_range(self, "lr", 0.0, 1.0, fix="give a learning rate >= 0 (Table I: 1e-4)")
+        _check_range(self, "batch_size", 1, fix="give a whole number >= 1 (Table I: 32 or 64)")
+        _check_range(self, "min_delta", 0.0, unit="m/s^2", fix="give m/s^2 >= 0 (paper: 0.001)")
+        _check_range(self, "patience", 0, fix="give epochs >= 0 (paper: 5)")
+        _check_range(self, "max_epochs", 1, fix="give epochs >= 1")
+        _check_range(self, "split", 0.0, 1.0, fix="give three shares from 0 to 1")
+        if abs(sum(self.split) - 1.0) > 1e-6 or not min(self.split[:2]) > 0:
+            _fail(
+                self,
+                "split",
+                "must be train, validation and test shares summing to 1, train and validation "
+                "above 0",
+                "give e.g. 0.65,0.15,0.2 (Sec. IV-C)",
+            )
+        _check_range(self, "seed", 0, fix="give a whole number >= 0")
+        _check_range(self, "max_train_rows", 0, fix="give rows >= 0 (0: all)")
 
 
 # Table I, per style.
@@ -177,6 +427,15 @@ class CalibrationConfig:
     """bounded Nelder-Mead iterations of the polish on all rows (0: none). Our choice."""
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        _check_types(self)
+        _check_range(self, "population", 1, MAX_POPULATION, fix="give candidates >= 1 (32)")
+        _check_range(self, "generations", 1, fix="give generations >= 1 (40)")
+        _check_range(self, "search_rows", 1, fix="give rows >= 1 (50000)")
+        _check_range(self, "search_traces", 1, fix="give traces >= 1 (48)")
+        _check_range(self, "polish_iterations", 0, fix="give iterations >= 0 (0: no polish)")
+        _check_range(self, "seed", 0, fix="give a whole number >= 0")
+
 
 @dataclass(frozen=True)
 class EnvConfig:
@@ -213,6 +472,38 @@ class EnvConfig:
     """[steps] 0: a training episode runs a whole trace from its start to its end (Sec. IV-D).
     N > 0: it runs a window of at most N steps from a random start in the trace (the human's state
     there), for long traces. Evaluation and inference always run whole traces. Our choice."""
+
+    def __post_init__(self) -> None:
+        _check_types(self)
+        _check_bound(self, "dt", TIME_STEP, "give the control interval in seconds (paper: 0.08)")
+        for name in ("a_min", "a_max"):
+            _check_bound(self, name, ACCELERATION, "give m/s^2 within +-20 (paper: -4 and 4)")
+        if not self.a_min < self.a_max:
+            _fail(
+                self,
+                "a_min",
+                f"must be below --a-max {self.a_max}",
+                "give a_min < a_max, e.g. --a-min -4 --a-max 4 (Sec. III-C)",
+            )
+        _check_range(
+            self,
+            "max_delta_a",
+            0.0,
+            ACCELERATION.high - ACCELERATION.low,
+            low_open=True,
+            unit="m/s^2",
+            fix="give m/s^2 per step > 0 (paper: 0.24)",
+        )
+        _check_bound(self, "omega", HEADWAY, "give the safety headway in seconds (paper: 1)")
+        _check_range(self, "cost_margin", 0.0, HEADWAY.high, unit="s", fix="give s >= 0 (0)")
+        _check_range(self, "headway_cap", 0.0, low_open=True, unit="s", fix="give s > 0 (10)")
+        for name in ("limit_start_episode", "limit_ramp_episodes", "episode_steps"):
+            _check_range(self, name, 0, fix="give a whole number >= 0")
+
+
+ACTOR_INPUTS = 6
+"""Entries of the agent's state (Eq. 7; aa_viz.control.env.OBS_NAMES); the critics see the
+action too."""
 
 
 @dataclass(frozen=True)
@@ -269,6 +560,25 @@ class SACConfig:
     measured slower than float32 (oneDNN's fixed cost per small bf16 matmul and the casts outweigh
     the AMX saving; benchmarks/bench_sac.py), hence float32. Not in the paper; our choice."""
 
+    def __post_init__(self) -> None:
+        _check_types(self)
+        _check_network(self, "actor_hidden", ACTOR_INPUTS, 2)
+        _check_network(self, "critic_hidden", ACTOR_INPUTS + 1, 1)
+        _check_range(self, "lr", 0.0, 1.0, fix="give a learning rate >= 0 (Table III: 3e-4)")
+        _check_range(self, "buffer_size", 1, MAX_BUFFER, fix="give transitions (Table III: 1e6)")
+        _check_range(self, "batch_size", 1, fix="give a whole number >= 1 (Table III: 128)")
+        _check_range(self, "gamma", 0.0, 1.0, low_open=True, high_open=True, fix="give 0.99")
+        _check_range(self, "random_episodes", 0, fix="give episodes >= 0 (Table III: 100)")
+        _check_range(self, "update_every", 1, fix="give transitions >= 1 (Table III: 5)")
+        _check_range(self, "cost_threshold", 0.0, 1.0, fix="give a share b from 0 to 1 (0.1)")
+        _check_range(self, "tau", 0.0, 1.0, low_open=True, fix="give a rate in (0, 1] (0.005)")
+        _check_range(self, "initial_alpha", 0.0, low_open=True, fix="give a temperature > 0 (1)")
+        _check_range(self, "target_entropy", fix="give a finite entropy in nats (-1)")
+        _check_range(
+            self, "initial_lambda", 0.0, 1.0, low_open=True, high_open=True, fix="give 0 < x < 1"
+        )
+        _check_range(self, "lambda_lr", 0.0, fix="give a step >= 0 (0.05)")
+
 
 @dataclass(frozen=True)
 class AgentTrainingConfig:
@@ -289,6 +599,9 @@ class AgentTrainingConfig:
     """[episodes] a resumable checkpoint every this many training episodes. Our choice."""
     seed: int = 0
     """seed of torch's generator (environment traces, exploration, mini-batches)."""
+    seeds: int = 1
+    """[-] independent trainings per agent, with seeds seed, seed + 1, ..., seed + seeds - 1; agent
+    metrics are reported as mean and 95 % interval over them. Our choice."""
     ego_drl_styles: tuple[str, ...] = STYLES
     """styles that also get the unconstrained Ego_DRL baseline (lambda = 0; Sec. IV-D)."""
     torch_threads: int = 1
@@ -299,6 +612,21 @@ class AgentTrainingConfig:
     """[processes] agents trained side by side, each in its own process with torch_threads threads;
     0 = one per CPU core (at most one per agent), 1 = one after the other in this process. Results
     do not depend on it (each agent seeds itself). Our choice."""
+
+    def __post_init__(self) -> None:
+        _check_types(self)
+        for name in ("episodes", "n_envs", "eval_every", "checkpoint_every", "torch_threads"):
+            _check_range(self, name, 1, fix="give a whole number >= 1")
+        _check_range(self, "seed", 0, fix="give a whole number >= 0")
+        _check_range(self, "workers", 0, fix="give processes >= 0 (0: one per core)")
+        unknown = [s for s in self.ego_drl_styles if s not in STYLES]
+        if unknown or len(set(self.ego_drl_styles)) != len(self.ego_drl_styles):
+            _fail(
+                self,
+                "ego_drl_styles",
+                "must name each style at most once",
+                f"list some of {', '.join(STYLES)}, comma-separated",
+            )
 
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
@@ -347,12 +675,21 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 __all__ = [
+    "ACTOR_INPUTS",
     "AGENT_PROFILES",
+    "MAX_BUFFER",
+    "MAX_HIDDEN_LAYERS",
+    "MAX_LAYER_WIDTH",
+    "MAX_PARAMETERS",
+    "MAX_POPULATION",
+    "OPTION_PREFIXES",
     "QUICK_REGRESSOR",
+    "REGRESSOR_INPUTS",
     "REGRESSOR_PRESETS",
     "STYLES",
     "AgentTrainingConfig",
     "CalibrationConfig",
+    "ConfigValueError",
     "EnvConfig",
     "FollowingConfig",
     "Profile",
@@ -362,6 +699,8 @@ __all__ = [
     "TraceLabelConfig",
     "field",
     "field_docs",
+    "mlp_parameters",
+    "option_name",
     "regressor_preset",
     "replace",
 ]

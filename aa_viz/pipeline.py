@@ -35,12 +35,15 @@ from aa_viz.data.splits import ensure_splits
 from aa_viz.errors import OptionError
 from aa_viz.predictors.style_predictors import FIT_FILES, fit_baselines, train_regressors
 from aa_viz.runs import Run
+from aa_viz.sinks.results import headline_results
 from aa_viz.sinks.rollout_recording import RecordingConfig
 from aa_viz.sinks.run_recording import record_run
 from aa_viz.sinks.training_recording import training_recorder
 from aa_viz.styles.run_classification import classify_run
 
 DEMO = "demo"
+RESULTS = "results.json"
+"""The run's headline results (aa_viz.sinks.results), which the README's table is rendered from."""
 """manifest command of the pipeline's own entries (its start, and its end with the step times)."""
 
 MIN_TRACES = 7
@@ -62,6 +65,9 @@ class PipelineConfig:
     sample); paper: Table I and Table III as they are."""
     seed: int = 0
     """seed of the trace split, the calibrations, the regressors and the agents."""
+    seeds: int = 1
+    """[-] independent trainings per agent (seed, seed + 1, ...). Our choice: one keeps `make demo`
+    within 10 minutes on 2 cores; `aa-viz train-agents RUN --seeds N` trains more."""
     max_traces: int = 0
     """[traces] keep only this many traces after ingest, evenly spread over the sorted trace ids
     (0: all; else at least 7 = MIN_TRACES, so that the 15 % validation split holds a trace). Our
@@ -91,6 +97,8 @@ class PipelineConfig:
                 raise OptionError(
                     f"option {name}", "must be >= 0", "give 0 for the profile's value or a count"
                 )
+        if self.seeds < 1:
+            raise OptionError(f"option --seeds {self.seeds}", "must be >= 1", "give 1 or more")
         if 0 < self.max_traces < MIN_TRACES:
             raise OptionError(
                 f"option max_traces {self.max_traces}",
@@ -188,7 +196,7 @@ def agent_configs(cfg: PipelineConfig) -> tuple:
     random episodes, curriculum from episode n // 2 over n // 4, evaluation every n // 2,
     checkpoints every n, n // 4 parallel traces (so that episodes finish in several rounds)."""
     sac, env, train = AGENT_PROFILES[cfg.profile]
-    train = dataclasses.replace(train, seed=cfg.seed)
+    train = dataclasses.replace(train, seed=cfg.seed, seeds=cfg.seeds)
     n = cfg.agent_episodes
     if n:
         sac = dataclasses.replace(sac, random_episodes=min(sac.random_episodes, n // 2))
@@ -224,7 +232,9 @@ def step_train_agents(run: Run, cfg: PipelineConfig, progress: bool, resume: boo
 
 
 def step_evaluate(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:
-    return [f"{name}.parquet" for name in evaluate_run(run, STYLES, progress=progress)]
+    tables = evaluate_run(run, STYLES, progress=progress)
+    run.write_json(RESULTS, headline_results(run))
+    return [*(f"{name}.parquet" for name in tables), RESULTS]
 
 
 def step_record(run: Run, cfg: PipelineConfig, progress: bool, resume: bool) -> list[str]:

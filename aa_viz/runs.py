@@ -1,23 +1,58 @@
 """The run folder (`runs/<name>/`): tables, models, recordings and the manifest, all written
-atomically. Every command reads and writes its artefacts through `Run`."""
+atomically. Every command reads and writes its artefacts through `Run`.
+
+Provenance: each manifest step records the files it wrote (`writes`) and the run files it read
+(`reads`), each as {sha256, size, mtime_ns}. A table is stale when it is not the file its step
+recorded (a command stopped between writing it and recording the step, or an edit), when it was
+written after the run's first recorded step without being recorded, or when a file its step read
+has changed since (directly or further up). `Run.stale()` lists them; `Run.check()` refuses them
+before a command writes anything. manifest.json is rewritten under an fcntl lock, so commands
+running side by side on one run never lose a step. See docs/sections/reliability.md."""
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import dataclasses
 import datetime as dt
+import fcntl
+import glob
 import json
+import os
 import platform
+import secrets
+import shutil
 import subprocess
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
 from aa_viz import __version__
-from aa_viz.errors import RunError
+from aa_viz.errors import RunError, RunFileError, StaleRunError
 from data_adapters.io import atomic_path, file_sha256, write_text_atomic
+from data_adapters.schema import require_columns
 
 MANIFEST = "manifest.json"
+LOCK_FILE = ".manifest.lock"
+"""beside manifest.json: flock-ed around every read-modify-write of the manifest."""
+STAGING_SUFFIX = ".partial"
+"""suffix of the hidden staging folders (`.NAME.<random>.partial/`) that ingest builds beside its
+--out and renames in; each holds STAGING_LOCK, flock-ed while its process lives."""
+STAGING_LOCK = ".staging.lock"
+TRACKED_FOLDERS = ("models", "agents")
+"""folders whose files carry provenance, besides the run's top-level tables."""
+QUARANTINE_PREFIX = "stale-"
+"""`RUN/stale-<time>/`: where re-ingest moves the artefacts the new data make stale."""
+DEBRIS_AGE_S = 1.0
+"""[s] a temporary file no process holds locked is removed once it is this old. Our choice: a
+writer locks its file microseconds after creating it."""
+UNLOCKED_STAGING_AGE_S = 60.0
+"""[s] a staging folder without its lock file (an older aa-viz, or one being created this
+instant) is removed once it is this old. Our choice."""
 
 
 def default_run_name(command: str) -> str:
@@ -68,16 +103,259 @@ def git_commit() -> str | None:
     return res.stdout.strip() or None if res.returncode == 0 else None
 
 
+# --- file fingerprints ----------------------------------------------------------------------
+_SHA_CACHE: dict[tuple[str, int, int, int], str] = {}
+
+
+def _sha(path: Path, st: os.stat_result) -> str:
+    """SHA-256 of `path`, computed once per (file, size, mtime) in this process."""
+    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _SHA_CACHE:
+        _SHA_CACHE[key] = file_sha256(path)
+    return _SHA_CACHE[key]
+
+
+def fingerprint(path: str | Path, known: dict[str, Any] | None = None) -> dict[str, Any]:
+    """{sha256, size, mtime_ns} of a file; the hash is taken from `known` (a record of the same
+    file) when size and mtime agree, else computed."""
+    path = Path(path)
+    st = path.stat()
+    same = known and known.get("size") == st.st_size and known.get("mtime_ns") == st.st_mtime_ns
+    if same and known.get("sha256"):
+        sha = str(known["sha256"])
+    else:
+        sha = _sha(path, st)
+    return {"sha256": sha, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def matches(path: str | Path, record: dict[str, Any]) -> bool:
+    """Whether the file at `path` is the one `record` describes (same size and mtime, or, after a
+    copy that changed the mtime, the same SHA-256)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError:
+        return False
+    if st.st_size != record.get("size"):
+        return False
+    if st.st_mtime_ns == record.get("mtime_ns"):
+        return True
+    return _sha(path, st) == record.get("sha256")
+
+
+# --- locks, staging folders and debris --------------------------------------------------------
+def _lock_is_free(path: Path) -> bool:
+    """True when no living process holds an flock on `path` (so its owner is gone)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    return True
+
+
+def _age_s(path: Path) -> float:
+    try:
+        return time.time() - path.stat().st_mtime
+    except OSError:
+        return 0.0
+
+
+def sweep_staging(out: str | Path) -> list[Path]:
+    """Remove the staging folders (`.NAME.*.partial/`) beside `out` whose process is gone; returns
+    them. A living process's folder (its lock held) is left alone."""
+    out = Path(out)
+    removed = []
+    pattern = f".{glob.escape(out.name)}.*{STAGING_SUFFIX}"
+    for folder in out.parent.glob(pattern) if out.parent.is_dir() else ():
+        if not folder.is_dir():
+            continue
+        lock = folder / STAGING_LOCK
+        dead = _lock_is_free(lock) if lock.exists() else _age_s(folder) > UNLOCKED_STAGING_AGE_S
+        if dead:
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
+
+
+@contextlib.contextmanager
+def staging_folder(out: str | Path) -> Iterator[Path]:
+    """A new hidden `.NAME.<random>.partial/` beside `out`, locked while this process lives and
+    removed on exit (one left by a killed process is removed by the next sweep_staging)."""
+    out = Path(out)
+    sweep_staging(out)
+    # The name is chosen here, not by mkdtemp, so that a Ctrl+C or SIGTERM raised at any point
+    # after the folder exists (the handler runs between any two bytecodes) is cleaned up below.
+    fd = None
+    while True:
+        staging = out.parent / f".{out.name}.{secrets.token_hex(6)}{STAGING_SUFFIX}"
+        if not staging.exists():
+            break
+    owned: Path | None = staging
+    try:
+        try:
+            staging.mkdir(mode=0o700)
+        except FileExistsError:  # another process drew the same name this instant: not ours
+            owned = None
+            raise
+        fd = os.open(staging / STAGING_LOCK, os.O_RDWR | os.O_CREAT, 0o600)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield staging
+    finally:
+        if fd is not None:
+            os.close(fd)
+        if owned is not None:
+            shutil.rmtree(owned, ignore_errors=True)
+
+
+def _remove_debris(folder: Path) -> list[Path]:
+    """Remove the temporary files (`.NAME.*.tmp`, data_adapters.io.atomic_path) under `folder`
+    that no living writer holds locked."""
+    removed = []
+    stray = folder / STAGING_LOCK  # a staging folder renamed into a run keeps its lock a moment
+    if stray.is_file() and _lock_is_free(stray):
+        with contextlib.suppress(OSError):
+            stray.unlink()
+    for path in folder.rglob(".*.tmp"):
+        if path.is_file() and _age_s(path) > DEBRIS_AGE_S and _lock_is_free(path):
+            with contextlib.suppress(OSError):
+                path.unlink()
+                removed.append(path)
+    return removed
+
+
+# --- which step to re-run ---------------------------------------------------------------------
+TABLE_STEPS = {
+    "following": "ingest",
+    "tracks": "ingest",
+    "tags": "classify",
+    "trace_styles": "classify",
+    "style_summary": "classify",
+    "splits": "train-regressors",
+    "rollouts": "evaluate",
+    "training_metrics": "train-agents",
+}
+"""The manifest command that writes each table (prefixes below for the per-style ones)."""
+
+
+def producer_of(rel: str) -> str:
+    """The manifest command that writes the run file `rel` (relative to the run folder)."""
+    name = Path(rel).name
+    if rel.startswith("agents/"):
+        return "train-agents"
+    if rel.startswith("models/"):
+        return "train-regressors" if name.startswith("dnn_") else "fit"
+    stem = Path(rel).stem
+    if stem.startswith("regressor_history_"):
+        return "train-regressors"
+    if stem.startswith("eval_"):
+        return "evaluate"
+    return TABLE_STEPS.get(stem, "ingest")
+
+
+def rerun_text(command: str, run: str | Path) -> str:
+    """The command line that re-runs the manifest step `command` on `run`."""
+    if command in ("ingest", "subset"):
+        return f"aa-viz ingest --out {run} (with the source and options used before)"
+    if command == "demo":
+        return f"aa-viz demo --out {run}"
+    return f"aa-viz {command} {run}"
+
+
+@dataclass(frozen=True)
+class Stale:
+    """A stale run file: `artefact` (relative to the run), why, and the manifest step to re-run
+    (`command`) before the steps after it."""
+
+    artefact: str
+    reason: str
+    command: str
+
+
+def stale_summary(stale: dict[str, Stale], run: str | Path) -> list[str]:
+    """One line per cause: the stale files, why, and the command to re-run first."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for item in stale.values():
+        groups.setdefault((item.reason, item.command), []).append(item.artefact)
+    return [
+        f"stale: {', '.join(_shorten(names))} ({reason}); re-run `{rerun_text(command, run)}` "
+        "and the steps after it"
+        for (reason, command), names in groups.items()
+    ]
+
+
+def _shorten(names: list[str], most: int = 6) -> list[str]:
+    return names if len(names) <= most else [*names[:most], f"{len(names) - most} more"]
+
+
+def _validate_manifest(doc: Any, where: str) -> dict[str, Any]:
+    def bad(problem: str) -> RunFileError:
+        return RunFileError(
+            where,
+            problem,
+            "restore it from a copy, or re-ingest into the run (aa-viz ingest --out RUN) to "
+            "start it over",
+        )
+
+    if not isinstance(doc, dict):
+        raise bad("is not a JSON object")
+    steps = doc.setdefault("steps", [])
+    if not isinstance(steps, list) or not all(isinstance(s, dict) for s in steps):
+        raise bad("has no list of steps")
+    for step in steps:
+        if not isinstance(step.get("command"), str):
+            raise bad("has a step without a command")
+        for key in ("writes", "reads"):
+            records = step.get(key, {})
+            if not isinstance(records, dict) or not all(
+                isinstance(r, dict)
+                and isinstance(r.get("sha256"), str)
+                and isinstance(r.get("size"), int)
+                and isinstance(r.get("mtime_ns"), int)
+                for r in records.values()
+            ):
+                raise bad(f"has a step whose {key!r} are not file records")
+        if not isinstance(step.get("inputs", {}), dict) or not isinstance(
+            step.get("outputs", []), list
+        ):
+            raise bad("has a step whose inputs or outputs are malformed")
+    return doc
+
+
 class Run:
     """A run folder. `Run.create(path)` makes it; `Run.open(path)` requires it to exist."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        self._reads: dict[str, tuple[int, int]] = {}  # run file -> (size, mtime_ns) when read
+        self._written: set[str] = set()  # run files written since the last recorded step
+        self._forced = False  # a stale input was used with --force since the last step
+        self._lock_depth = 0
+        self._cached: tuple[tuple[int, int, int], dict[str, Any]] | None = None
 
     @classmethod
     def create(cls, path: str | Path) -> Run:
         run = cls(path)
-        run.path.mkdir(parents=True, exist_ok=True)
+        if run.path.exists() and not run.path.is_dir():
+            raise RunFileError(
+                f"run folder {str(path)!r}",
+                "is a file, not a folder",
+                "give a new folder or a run folder",
+            )
+        try:
+            run.path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise RunFileError(
+                f"run folder {str(path)!r}",
+                f"cannot be created ({err.strerror})",
+                "give a folder path whose parents are folders you may write to",
+            ) from err
+        run.sweep()
         return run
 
     @classmethod
@@ -86,10 +364,25 @@ class Run:
         if not run.path.is_dir():
             raise RunError(
                 f"run folder {str(path)!r}",
-                "does not exist",
+                "is a file, not a folder" if run.path.exists() else "does not exist",
                 "give a folder written by `aa-viz ingest` (e.g. runs/NAME) or run ingest first",
             )
+        run.sweep()
         return run
+
+    def sweep(self) -> None:
+        """Remove what killed processes left: staging folders beside the run, temporary files in
+        it (only those no living process holds)."""
+        with contextlib.suppress(OSError):
+            sweep_staging(self.path)
+            _remove_debris(self.path)
+
+    def rel(self, path: str | Path) -> str | None:
+        """`path` relative to the run folder (posix), or None when it lies outside."""
+        try:
+            return Path(path).resolve().relative_to(self.path.resolve()).as_posix()
+        except (ValueError, OSError):
+            return None
 
     # --- tables -------------------------------------------------------------------------
     def table_path(self, name: str) -> Path:
@@ -106,10 +399,12 @@ class Run:
                 frame.sink_parquet(tmp)
             else:
                 frame.write_parquet(tmp)
+        self._written.add(target.name)
         return target
 
-    def scan(self, name: str, needed_by: str = "this command") -> pl.LazyFrame:
-        """Lazily scan `<name>.parquet`, or raise RunError saying which command writes it."""
+    def _table(
+        self, name: str, needed_by: str, columns: Iterable[str] | dict | None, note: bool
+    ) -> pl.LazyFrame:
         path = self.table_path(name)
         if not path.is_file():
             producer = TABLE_PRODUCERS.get(name, "an earlier command")
@@ -118,10 +413,76 @@ class Run:
                 f"missing (needed by {needed_by})",
                 f"run `{producer}` on this run first",
             )
+        try:
+            schema = pl.read_parquet_schema(path)
+        except (pl.exceptions.PolarsError, OSError, ValueError) as err:
+            raise RunFileError(
+                f"{path}",
+                f"is unreadable: truncated or not a Parquet table ({_first_line(err)})",
+                f"re-run `{rerun_text(producer_of(path.name), self.path)}`",
+            ) from err
+        if columns is not None:
+            required = columns if isinstance(columns, dict) else dict.fromkeys(columns)
+            require_columns(schema, required, str(path), check_dtypes=False)
+        if note:
+            self._note_read(path)
         return pl.scan_parquet(path)
 
-    def read(self, name: str, needed_by: str = "this command") -> pl.DataFrame:
-        return self.scan(name, needed_by).collect()
+    def scan(
+        self, name: str, needed_by: str = "this command", columns: Iterable[str] | None = None
+    ) -> pl.LazyFrame:
+        """Lazily scan `<name>.parquet`: RunError saying which command writes it when it is
+        missing, RunFileError when it is not a readable Parquet table, MissingColumnError when it
+        lacks one of `columns`."""
+        return self._table(name, needed_by, columns, note=True)
+
+    def read(
+        self, name: str, needed_by: str = "this command", columns: Iterable[str] | None = None
+    ) -> pl.DataFrame:
+        """scan(...) collected; a table whose pages do not decode is a RunFileError too."""
+        frame = self.scan(name, needed_by, columns)
+        try:
+            return frame.collect()
+        except (pl.exceptions.PolarsError, OSError) as err:
+            raise RunFileError(
+                f"{self.table_path(name)}",
+                f"does not decode: damaged ({_first_line(err)})",
+                f"re-run `{rerun_text(producer_of(name + '.parquet'), self.path)}`",
+            ) from err
+
+    def check_parquet(self, rel: str, needed_by: str = "this command") -> None:
+        """RunFileError unless the run file `rel` (any Parquet file in the run, e.g. an agent's
+        metrics) is a readable Parquet table."""
+        path = self.path / rel
+        try:
+            pl.read_parquet_schema(path)
+        except (pl.exceptions.PolarsError, OSError, ValueError) as err:
+            raise RunFileError(
+                f"{path}",
+                f"is unreadable (needed by {needed_by}): truncated or not a Parquet table "
+                f"({_first_line(err)})",
+                f"re-run `{rerun_text(producer_of(rel), self.path)}`",
+            ) from err
+
+    def _note_read(self, path: Path) -> None:
+        rel = self.rel(path)
+        if rel is not None:
+            with contextlib.suppress(OSError):
+                st = path.stat()
+                self._reads[rel] = (st.st_size, st.st_mtime_ns)
+
+    def verify_decodes(self, name: str) -> None:
+        """Decode every page of `<name>.parquet` (RunFileError when one does not): for tables that
+        the manifest cannot vouch for."""
+        path = self.table_path(name)
+        try:
+            pl.scan_parquet(path).select(pl.all().null_count()).collect()
+        except (pl.exceptions.PolarsError, OSError) as err:
+            raise RunFileError(
+                f"{path}",
+                f"does not decode: damaged ({_first_line(err)})",
+                f"re-run `{rerun_text(producer_of(path.name), self.path)}`",
+            ) from err
 
     # --- other artefacts -----------------------------------------------------------------
     def table_sizes(self) -> pl.DataFrame:
@@ -129,10 +490,19 @@ class Run:
         null)."""
         rows = []
         for path in sorted(self.path.glob("*.parquet")):
-            frame = pl.scan_parquet(path)
+            if path.name.startswith("."):
+                continue
+            frame = self._table(path.stem, "aa-viz info", None, note=False)
             has_trace = "trace_id" in frame.collect_schema().names()
             traces = pl.col("trace_id").n_unique() if has_trace else pl.lit(None)
-            sizes = frame.select(rows=pl.len(), traces=traces).collect()
+            try:
+                sizes = frame.select(rows=pl.len(), traces=traces).collect()
+            except (pl.exceptions.PolarsError, OSError) as err:
+                raise RunFileError(
+                    f"{path}",
+                    f"does not decode: damaged ({_first_line(err)})",
+                    f"re-run `{rerun_text(producer_of(path.name), self.path)}`",
+                ) from err
             rows.append(
                 {"table": path.stem, "rows": sizes["rows"][0], "traces": sizes["traces"][0]}
             )
@@ -161,42 +531,142 @@ class Run:
         return paths
 
     def write_json(self, relpath: str, data: Any) -> Path:
-        return write_text_atomic(self.path / relpath, json.dumps(_jsonable(data), indent=2) + "\n")
+        path = write_text_atomic(self.path / relpath, json.dumps(_jsonable(data), indent=2) + "\n")
+        if relpath != MANIFEST:
+            self._written.add(Path(relpath).as_posix())
+        return path
 
     # --- manifest ------------------------------------------------------------------------
-    def manifest(self) -> dict[str, Any]:
+    def _read_manifest(self, fresh: bool = False) -> dict[str, Any]:
         path = self.path / MANIFEST
-        if not path.is_file():
+        try:
+            st = path.stat()
+        except FileNotFoundError:
             return {"steps": []}
-        return json.loads(path.read_text(encoding="utf-8"))
+        except OSError as err:
+            raise RunFileError(str(path), f"cannot be read ({err.strerror})", "check it") from err
+        key = (st.st_ino, st.st_size, st.st_mtime_ns)
+        if not fresh and self._cached is not None and self._cached[0] == key:
+            return self._cached[1]
+        try:
+            doc = json.loads(path.read_bytes().decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+            raise RunFileError(
+                str(path),
+                f"is not valid JSON, truncated or edited ({_first_line(err)})",
+                "restore it from a copy, or re-ingest into the run (aa-viz ingest --out RUN) to "
+                "start it over",
+            ) from err
+        except OSError as err:
+            raise RunFileError(str(path), f"cannot be read ({err.strerror})", "check it") from err
+        doc = _validate_manifest(doc, str(path))
+        self._cached = (key, doc)
+        return doc
 
-    def record_step(
+    def manifest(self) -> dict[str, Any]:
+        """manifest.json ({"steps": []} when there is none); RunFileError when it is not valid."""
+        return copy.deepcopy(self._read_manifest())
+
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold the run's manifest lock (re-entrant within this Run)."""
+        if self._lock_depth:
+            self._lock_depth += 1
+            try:
+                yield
+            finally:
+                self._lock_depth -= 1
+            return
+        fd = os.open(self.path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            self._lock_depth = 1
+            try:
+                yield
+            finally:
+                self._lock_depth = 0
+        finally:
+            os.close(fd)
+
+    def make_step(
         self,
         command: str,
         config: Any = None,
-        inputs: list[str | Path] | None = None,
+        inputs: list[str | Path] | dict[str, str | Path] | None = None,
         counts: Any = None,
         outputs: list[str] | None = None,
         extra: dict[str, Any] | None = None,
-    ) -> None:
-        """Append one command's entry (config, versions, input hashes, counts) to manifest.json."""
-        manifest = self.manifest()
-        if "created" not in manifest:
-            manifest["created"] = dt.datetime.now().isoformat(timespec="seconds")
+    ) -> dict[str, Any]:
+        """One manifest entry: config, versions, input hashes, counts, and the provenance of
+        this step: the run files it wrote (since the last recorded step, and `outputs`) and
+        read. `inputs` may map the name to record to the file to hash."""
+        named = (
+            {str(k): Path(v) for k, v in inputs.items()}
+            if isinstance(inputs, dict)
+            else {str(p): Path(p) for p in inputs or []}
+        )
+        latest = self._latest_records()
+        writes = {}
+        for rel in sorted(self._written | self._output_files(outputs or [])):
+            path = self.path / rel
+            if _tracked(rel) and path.is_file():
+                writes[rel] = fingerprint(path, latest.get(rel))
+        reads = {}
+        for path in named.values():
+            rel = self.rel(path)
+            if rel is not None and _tracked(rel) and path.is_file():
+                self._note_read(path)
+        for rel, (size, mtime_ns) in self._reads.items():
+            path = self.path / rel
+            if rel in writes or not path.is_file():
+                continue
+            record = fingerprint(path, latest.get(rel))
+            if (record["size"], record["mtime_ns"]) != (size, mtime_ns):
+                record = {"sha256": "", "size": size, "mtime_ns": mtime_ns}  # changed since read
+            reads[rel] = record
         step: dict[str, Any] = {
             "command": command,
             "time": dt.datetime.now().isoformat(timespec="seconds"),
             "config": _jsonable(config),
             "versions": versions(),
             "git_commit": git_commit(),
-            "inputs": {str(p): file_sha256(p) for p in (inputs or []) if Path(p).is_file()},
+            "inputs": {
+                name: fingerprint(path)["sha256"] for name, path in named.items() if path.is_file()
+            },
             "counts": _jsonable(counts),
             "outputs": outputs or [],
         }
         if extra:
             step.update(_jsonable(extra))
-        manifest.setdefault("steps", []).append(step)
-        self.write_json(MANIFEST, manifest)
+        step.update(writes=writes, reads=reads, recorded_ns=time.time_ns())
+        if self._forced:
+            step["forced"] = True  # its reads are taken as they are (see stale)
+        return step
+
+    def record_step(
+        self,
+        command: str,
+        config: Any = None,
+        inputs: list[str | Path] | dict[str, str | Path] | None = None,
+        counts: Any = None,
+        outputs: list[str] | None = None,
+        extra: dict[str, Any] | None = None,
+    ) -> None:
+        """Append one command's entry (config, versions, input hashes, counts, the files it wrote
+        and read) to manifest.json, under the run's lock."""
+        self._read_manifest()  # a broken manifest fails before anything is hashed
+        step = self.make_step(command, config, inputs, counts, outputs, extra)
+        with self.locked():
+            manifest = copy.deepcopy(self._read_manifest(fresh=True))
+            if "created" not in manifest:
+                manifest["created"] = dt.datetime.now().isoformat(timespec="seconds")
+            manifest.setdefault("steps", []).append(step)
+            self.write_json(MANIFEST, manifest)
+        self._reads.clear()
+        self._written.clear()
+        self._forced = False
+        with contextlib.suppress(OSError):
+            _remove_debris(self.path)
 
     def attribution(self) -> str | None:
         """The data attribution recorded by ingest, which must travel with the data and its
@@ -209,6 +679,203 @@ class Run:
             if step.get("command") == command:
                 return step
         return None
+
+    # --- provenance ----------------------------------------------------------------------
+    def _latest_records(self) -> dict[str, dict[str, Any]]:
+        """Per run file the newest record of it (written or read) in the manifest."""
+        latest: dict[str, dict[str, Any]] = {}
+        for step in self._read_manifest()["steps"]:
+            latest.update(step.get("reads") or {})
+            latest.update(step.get("writes") or {})
+        return latest
+
+    def _output_files(self, outputs: list[str]) -> set[str]:
+        """The run files named by a step's `outputs` (relative to the run or to the working
+        folder; a folder means every file in it; a model file brings its companions)."""
+        files: set[str] = set()
+        for item in outputs:
+            for candidate in (self.path / str(item), Path(item)):
+                rel = self.rel(candidate)
+                if rel is not None and candidate.exists():
+                    break
+            else:
+                continue
+            if candidate.is_dir():
+                files.update(
+                    r
+                    for p in candidate.rglob("*")
+                    if p.is_file() and (r := self.rel(p)) and _tracked(r)
+                )
+            else:
+                files.add(rel)
+                if rel.startswith("models/"):
+                    files.update(
+                        f"models/{p.name}" for p in candidate.parent.glob(f"{candidate.stem}.*")
+                    )
+        return files
+
+    def tracked_files(self) -> list[str]:
+        """The run files that carry provenance: top-level tables, models/ and agents/ files."""
+        found = [p.name for p in self.path.glob("*.parquet") if not p.name.startswith(".")]
+        for folder in TRACKED_FOLDERS:
+            base = self.path / folder
+            if base.is_dir():
+                found += [
+                    rel
+                    for p in base.rglob("*")
+                    if p.is_file() and _tracked(rel := p.relative_to(self.path).as_posix())
+                ]
+        return sorted(found)
+
+    def stale(self) -> dict[str, Stale]:
+        """The stale run files (relative path -> Stale). Empty for a run whose manifest records
+        no files (made by hand, or by an aa-viz before provenance)."""
+        steps = self._read_manifest()["steps"]
+        latest: dict[str, tuple[int, dict[str, Any]]] = {}
+        first_ns = None
+        for i, step in enumerate(steps):
+            if "writes" in step and isinstance(step.get("recorded_ns"), int):
+                first_ns = min(first_ns or step["recorded_ns"], step["recorded_ns"])
+            for rel, record in (step.get("writes") or {}).items():
+                latest[rel] = (i, record)
+        if first_ns is None and not latest:
+            return {}
+        adopted: dict[str, tuple[int, dict[str, Any]]] = {}  # read as they were by a --force step
+        for i, step in enumerate(steps):
+            if step.get("forced"):
+                adopted.update({rel: (i, r) for rel, r in (step.get("reads") or {}).items()})
+        disk: dict[str, Stale] = {}
+        for rel in self.tracked_files():
+            path = self.path / rel
+            if rel in adopted and adopted[rel][0] > latest.get(rel, (-1, None))[0]:
+                if matches(path, adopted[rel][1]):
+                    continue
+            if rel in latest:
+                i, record = latest[rel]
+                if not matches(path, record):
+                    command = steps[i]["command"]
+                    disk[rel] = Stale(
+                        rel,
+                        f"{rel} is not the file `{command}` recorded: a command stopped before "
+                        "recording it, or it was changed",
+                        command if command not in ("demo", "report") else producer_of(rel),
+                    )
+            elif first_ns is not None and _mtime_ns(path) > first_ns:
+                disk[rel] = Stale(
+                    rel,
+                    f"{rel} is not recorded in manifest.json: written by a command that did not "
+                    "finish?",
+                    producer_of(rel),
+                )
+        causes: dict[int, Stale | None] = {}
+
+        def cause_of(i: int, visiting: frozenset[int]) -> Stale | None:
+            if i in causes:
+                return causes[i]
+            if i in visiting:
+                return None
+            step = steps[i]
+            own = set(step.get("writes") or {})
+            found = None
+            for rel, record in (step.get("reads") or {}).items():
+                if rel in own:
+                    continue
+                if rel in disk:
+                    found = disk[rel]
+                    break
+                path = self.path / rel
+                if not path.is_file():
+                    continue
+                if not matches(path, record):
+                    command = step["command"]
+                    found = Stale(rel, f"{rel} changed after `{command}` read it", command)
+                    break
+                if step.get("forced"):
+                    continue  # taken as it was, whatever made it
+                if rel in latest and latest[rel][0] != i:
+                    found = cause_of(latest[rel][0], visiting | {i})
+                    if found is not None:
+                        break
+            causes[i] = found
+            return found
+
+        out = dict(disk)
+        for rel, (i, _) in latest.items():
+            if rel in out or not (self.path / rel).is_file():
+                continue
+            cause = cause_of(i, frozenset())
+            if cause is not None:
+                out[rel] = Stale(rel, cause.reason, cause.command)
+        return dict(sorted(out.items()))
+
+    def check(
+        self,
+        needed_by: str,
+        tables: dict[str, Iterable[str] | None] | None = None,
+        optional: dict[str, Iterable[str] | None] | None = None,
+        folders: tuple[str, ...] = (),
+        force: bool = False,
+        stale_ok: bool = False,
+    ) -> dict[str, Stale]:
+        """What a command does before it writes anything: the manifest must be valid, every table
+        of `tables` (and of `optional` that exists) readable with the columns given, and, unless
+        `force`, none of them nor any file under (or matching) `folders` ("agents",
+        "models/dnn_*") stale: StaleRunError naming the step to re-run. With `force` or
+        `stale_ok` stale tables are decoded in full instead (a damaged one is a RunFileError).
+        Returns the stale files among those checked; all of them count as read by the step."""
+        self._read_manifest()
+        names = dict(tables or {})
+        names.update({k: v for k, v in (optional or {}).items() if self.has(k)})
+        needed = []
+        for name, columns in names.items():
+            self.scan(name, needed_by, columns)
+            needed.append(f"{name}.parquet")
+        for folder in folders:
+            base = self.path / folder
+            found = base.rglob("*") if base.is_dir() else self.path.glob(folder)
+            for path in sorted(found):
+                rel = self.rel(path)
+                if path.is_file() and rel and _tracked(rel):
+                    self._note_read(path)
+                    needed.append(rel)
+        stale = self.stale()
+        bad = {rel: stale[rel] for rel in needed if rel in stale}
+        if bad and force:
+            self._forced = True
+        if bad and not (force or stale_ok):
+            first = next(iter(bad.values()))
+            more = f" (and {len(bad) - 1} more stale files)" if len(bad) > 1 else ""
+            raise StaleRunError(
+                str(self.path / first.artefact),
+                f"is stale: {first.reason}{more}",
+                f"re-run `{rerun_text(first.command, self.path)}` and the steps after it, or pass "
+                "--force to use the files as they are",
+            )
+        for rel in bad:
+            if rel.endswith(".parquet") and "/" not in rel:
+                self.verify_decodes(rel.removesuffix(".parquet"))
+        return bad
+
+
+def _tracked(rel: str) -> bool:
+    parts = rel.split("/")
+    if any(part.startswith(".") for part in parts):
+        return False
+    if len(parts) == 1:
+        return rel.endswith(".parquet")
+    return parts[0] in TRACKED_FOLDERS
+
+
+def _mtime_ns(path: Path) -> int:
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return 0
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    return text[0][:200] if text else type(err).__name__
 
 
 def step_attribution(step: dict[str, Any]) -> str | None:

@@ -6,6 +6,7 @@ selector."""
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -180,7 +181,16 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         print(f"apps.replay: error: {err}", file=sys.stderr)
         return 2
+    except (pl.exceptions.PolarsError, OSError, ValueError, KeyError, TypeError) as err:
+        print(
+            f"apps.replay: error: {args.scene}: the saved scene is damaged ({err}). "
+            "Fix: write it again with `aa-viz replay RUN`",
+            file=sys.stderr,
+        )
+        return 2
     replay = Replay(scene, port=args.port)
+    for signum in (signal.SIGTERM, signal.SIGHUP):  # stop the server as Ctrl+C does
+        signal.signal(signum, signal.default_int_handler)
     try:
         replay.server.sleep_forever()
     except KeyboardInterrupt:

@@ -11,6 +11,16 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from data_adapters.bounds import (
+    ACCELERATION,
+    FRAME_RATE,
+    LENGTH,
+    POSITION,
+    SPEED,
+    WIDTH,
+    Bound,
+    check_columns,
+)
 from data_adapters.errors import (
     DtypeError,
     DuplicateKeyError,
@@ -76,6 +86,30 @@ USED = (
 LATERAL = ("y", "height")  # only TRACKS' y and width need these (not car-following)
 # Columns that enter a computation and must be finite.
 FINITE = ("x", "y", "width", "height", "xVelocity", "xAcceleration")
+VELOCITY = Bound(
+    "velocity along the image x axis",
+    "m/s",
+    -SPEED.high,
+    SPEED.high,
+    "signed by the driving direction (negative toward -x); its size is a speed, see bounds.SPEED",
+)
+X_ACCELERATION = Bound(
+    "acceleration along the image x axis",
+    "m/s^2",
+    ACCELERATION.low,
+    ACCELERATION.high,
+    "signed by the driving direction; see bounds.ACCELERATION",
+)
+# The plausible range of each used column (bounding-box width is the length along the road,
+# height the vehicle width).
+BOUNDS: dict[str, Bound] = {
+    "x": POSITION,
+    "y": POSITION,
+    "width": LENGTH,
+    "height": WIDTH,
+    "xVelocity": VELOCITY,
+    "xAcceleration": X_ACCELERATION,
+}
 
 TRACKS_META_CSV: dict[str, pl.DataType] = {
     "id": pl.Int64,
@@ -288,6 +322,13 @@ def read_recording_meta(path: str | Path, recordings: list[str] | None = None) -
                 "must be one row with a positive frame rate [Hz]",
                 "copy the recording's original recordingMeta file (highD: one row, frameRate 25)",
             )
+        if not FRAME_RATE.holds(meta["frameRate"][0]):
+            raise InvalidValueError(
+                f"{file}: column 'frameRate', line 2",
+                f"{meta['frameRate'][0]:g} Hz is outside the plausible range "
+                f"{FRAME_RATE.describe()}",
+                "give the frame rate in Hz (highD: 25)",
+            )
         frames.append(meta.drop("line").with_columns(recording_id=pl.lit(rec)))
     return pl.concat(frames)
 
@@ -386,6 +427,12 @@ def _check_tracks(
 ) -> None:
     """Aggregate passes over the parsed tracks; on a problem, name the file, column and line."""
     _check_filled(raw, files, columns, FINITE)
+    check_columns(
+        raw,
+        {c: b for c, b in BOUNDS.items() if c in columns},
+        lambda row, name: f"{files[row['rec']]}: column {name!r}, line {row['line']}",
+        _bounds_fix,
+    )
     dup, back = _order_checks(raw, vehicles)
     flags = raw.select(dup=dup.any(), back=back.any()).row(0)
     for flag, expr, cls, problem, fix in (
@@ -423,6 +470,19 @@ def _check_tracks(
             f"vehicle {row['id']} has no row in its tracksMeta file",
             "use the tracksMeta file that belongs to this tracks file",
         ),
+    )
+
+
+def _bounds_fix(column: str, bound: Bound, low: float, high: float) -> str:
+    """What to do about a highD value outside its plausible range (with a km/h hint)."""
+    if bound is VELOCITY and SPEED.holds(max(abs(low), abs(high)) / 3.6):
+        return (
+            f"speeds up to {max(abs(low), abs(high)):g} m/s: is the column in km/h? highD files "
+            "hold m/s, convert it"
+        )
+    return (
+        "repair or remove that row; highD files hold SI values (m, m/s, m/s^2), lengths and "
+        "widths > 0"
     )
 
 

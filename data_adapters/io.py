@@ -4,6 +4,7 @@ A crash leaves the previous file or none, never half of one."""
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import os
 import tempfile
@@ -18,9 +19,9 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
     tmp_path = Path(tmp)
     try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # held while written: a sweep of dead debris skips it
         yield tmp_path
         if tmp_path.is_file():  # mkstemp makes 0600; give the file the mode a plain open() would
             os.chmod(tmp_path, 0o666 & ~_umask())
@@ -28,6 +29,8 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+    finally:
+        os.close(fd)
 
 
 def _umask() -> int:

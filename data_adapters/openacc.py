@@ -9,15 +9,27 @@ from pathlib import Path
 
 import polars as pl
 
+from data_adapters.bounds import (
+    ACCELERATION,
+    GAP,
+    LENGTH,
+    POSITION,
+    SPEED,
+    TIME,
+    WIDTH,
+    Bound,
+    check_columns,
+)
 from data_adapters.errors import (
     DtypeError,
     EmptySelectionError,
     MissingColumnError,
     MissingFileError,
+    OptionError,
     raise_first,
 )
 from data_adapters.schema import PAIRS, TRACKS, PairData, conform
-from data_adapters.signals import RUN, add_acceleration, fill_short_holes
+from data_adapters.signals import RUN, add_acceleration, check_smoothing, fill_short_holes
 from data_adapters.tabular import LINE, check_increasing, read_strings, to_float
 
 HZ = 10.0
@@ -43,6 +55,10 @@ ATTRIBUTION = (
 
 _COLUMN = re.compile(r"^(Speed|E|N|Lon|Lat|Alt|IVS)(\d+)$")
 
+BOUNDS: dict[str, Bound] = {"Time": TIME, "Speed": SPEED, "E": POSITION, "N": POSITION, "IVS": GAP}
+"""The plausible range of the columns used (by family: Speed<k> [m/s], E<k> and N<k> [m], IVS<k>
+[m]); see data_adapters.bounds. Lon, Lat and Alt are not used."""
+
 
 @dataclass(frozen=True)
 class OpenACCConfig:
@@ -63,6 +79,28 @@ class OpenACCConfig:
     minus 4-5 m (PROVENANCE.md), so lead_x = ego_x + gap + vehicle_length."""
     vehicle_width: float = 1.8
     """[m] width given to every car in `tracks` (drawing only; the files have none). Our choice."""
+
+    def __post_init__(self) -> None:
+        check_smoothing(self.accel_window_s, self.accel_polyorder, "openacc")
+        bridge = self.max_bridge_samples
+        if isinstance(bridge, bool) or not isinstance(bridge, int) or bridge < 0:
+            raise OptionError(
+                f"option --openacc-max-bridge-samples {bridge!r}",
+                "must be a whole number >= 0",
+                "give how many missing samples to bridge (3 is the default, 0 bridges none)",
+            )
+        for name, bound in (("vehicle_length", LENGTH), ("vehicle_width", WIDTH)):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not bound.holds(value)
+            ):
+                raise OptionError(
+                    f"option --openacc-{name.replace('_', '-')} {value!r}",
+                    f"is outside {bound.describe()}",
+                    f"give the {bound.quantity} in metres",
+                )
 
 
 @dataclass(frozen=True)
@@ -142,6 +180,12 @@ def read_header(path: Path) -> Header:
     )
 
 
+def _family(column: str) -> str:
+    """ "Speed" for Speed3, "IVS" for IVS2, the name itself for Time."""
+    match = _COLUMN.match(column)
+    return match[1] if match else column
+
+
 def _cell(cells: list[str]) -> str:
     return cells[1].strip() if len(cells) > 1 else ""
 
@@ -152,6 +196,15 @@ def read_file(path: Path, header: Header, cfg: OpenACCConfig) -> tuple[pl.DataFr
     groups = column_groups(raw.columns, path)
     numeric = [c for c in raw.columns if c == "Time" or _COLUMN.match(c)]
     data = to_float(raw, numeric, str(path))
+    check_columns(
+        data,
+        {c: BOUNDS[_family(c)] for c in numeric if _family(c) in BOUNDS},
+        lambda row, name: f"{path}, line {row[LINE]}, column {name!r}",
+        lambda column, bound, low, high: (
+            "repair or remove that row; campaign files hold s, m/s and m "
+            f"({column} must lie {bound.describe()})"
+        ),
+    )
     raise_first(
         data,
         pl.col("Time").is_null(),
@@ -161,8 +214,18 @@ def read_file(path: Path, header: Header, cfg: OpenACCConfig) -> tuple[pl.DataFr
     )
     data = data.with_columns(frame=(pl.col("Time") * HZ).round().cast(pl.Int64))
     check_increasing(data, [], "frame", str(path))
+    start = data["Time"].min()
     data = data.with_columns(pl.col("frame") - pl.col("frame").min())
     tracks = vehicle_tracks(data, groups["Speed"], path.stem, cfg)
+    check_columns(
+        tracks,
+        {"a": ACCELERATION},
+        lambda row, name: (
+            f"{path}, column 'Speed{row['vehicle_id']}', Time {start + row['t']:.1f} "
+            "(the acceleration derived from it)"
+        ),
+        lambda *_: "the speed jumps between samples: repair or remove the spike",
+    )
     pairs = follower_pairs(data, tracks, groups["IVS"], path, header, cfg)
     return pairs, conform(tracks.lazy(), TRACKS).select(list(TRACKS)).collect()
 

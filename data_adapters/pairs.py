@@ -10,6 +10,16 @@ from typing import Literal
 
 import polars as pl
 
+from data_adapters.bounds import (
+    ACCELERATION,
+    LENGTH,
+    PAIRS_BOUNDS,
+    SPEED,
+    TIME_STEP,
+    Bound,
+    Units,
+    check_columns,
+)
 from data_adapters.errors import (
     EmptySelectionError,
     InvalidValueError,
@@ -19,7 +29,7 @@ from data_adapters.errors import (
     raise_first,
 )
 from data_adapters.schema import PAIRS, PairData, conform
-from data_adapters.signals import RUN, add_acceleration, fill_short_holes
+from data_adapters.signals import RUN, add_acceleration, check_smoothing, fill_short_holes
 from data_adapters.tabular import LINE, check_increasing, read_strings, to_float
 
 REQUIRED = ("time", "ego_v", "lead_v", "gap")
@@ -35,6 +45,12 @@ SECONDS_PER = {"s": 1.0, "ms": 1e-3}
 """[s] per time unit."""
 
 SUFFIXES = (".csv", ".parquet")
+
+BOUNDS = PAIRS_BOUNDS
+"""The plausible range (SI, after unit conversion) of each canonical column (data_adapters.bounds).
+"""
+SPEED_HINTS = ("m/s", "km/h", "mph", "ft/s")
+"""Order in which other speed units are suggested when speeds are implausible."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +81,9 @@ class PairsSpec:
     """[samples] holes of at most this many samples are filled by linear interpolation; a longer
     hole splits the run (as for OpenACC)."""
 
+    def __post_init__(self) -> None:
+        check_spec(self)
+
 
 def column_map(spec: PairsSpec) -> dict[str, str]:
     """Canonical name -> the user's column name, from `spec.columns`; OptionError on a bad entry."""
@@ -94,7 +113,8 @@ def column_map(spec: PairsSpec) -> dict[str, str]:
 
 
 def check_spec(spec: PairsSpec) -> None:
-    """OptionError for a unit outside its choices or a non-positive length/window."""
+    """OptionError for a unit outside its choices, a vehicle length outside bounds.LENGTH,
+    smoothing outside its bounds (signals.check_smoothing) or a negative bridge."""
     hints = typing.get_type_hints(PairsSpec)
     for name in ("length_unit", "speed_unit", "time_unit"):
         choices = typing.get_args(hints[name])
@@ -104,11 +124,21 @@ def check_spec(spec: PairsSpec) -> None:
                 "is not a known unit",
                 f"use one of: {', '.join(choices)}",
             )
-    for name in ("vehicle_length", "accel_window_s"):
-        if not getattr(spec, name) > 0:
-            raise OptionError(
-                f"--pairs-{name.replace('_', '-')}", "must be positive", "give a value > 0"
-            )
+    length = spec.vehicle_length
+    if isinstance(length, bool) or not isinstance(length, int | float) or not LENGTH.holds(length):
+        raise OptionError(
+            f"--pairs-vehicle-length {length!r}",
+            f"is outside {LENGTH.describe()}",
+            "give the cars' length in metres (4.5 is a typical passenger car)",
+        )
+    check_smoothing(spec.accel_window_s, spec.accel_polyorder, "pairs")
+    bridge = spec.max_bridge_samples
+    if isinstance(bridge, bool) or not isinstance(bridge, int) or bridge < 0:
+        raise OptionError(
+            f"--pairs-max-bridge-samples {bridge!r}",
+            "must be a whole number >= 0",
+            "give how many missing samples to bridge (3 is the default, 0 bridges none)",
+        )
 
 
 def read(path: str | Path, spec: PairsSpec | None = None) -> PairData:
@@ -133,6 +163,7 @@ def read(path: str | Path, spec: PairsSpec | None = None) -> PairData:
             "no pair has two samples, so the sampling rate is unknown",
             "give at least two rows per pair",
         )
+    check_step(step, spec, Path(path), mapping.get("time", "time"))
     hz = round(1.0 / step, 6)
     pairs = pl.concat([finish(f, file, spec, hz) for f, file in zip(frames, files, strict=True)])
     if pairs.height == 0:
@@ -142,6 +173,51 @@ def read(path: str | Path, spec: PairsSpec | None = None) -> PairData:
             "shorten --pairs-accel-window-s or supply ego_a and lead_a columns",
         )
     return PairData(pairs=pairs.lazy(), source="pairs", hz=hz, inputs=tuple(files))
+
+
+def check_step(step: float, spec: PairsSpec, path: Path, column: str) -> None:
+    """InvalidValueError when the median time step [s] is outside bounds.TIME_STEP, with a hint at
+    --pairs-time-unit where another time unit would make it plausible."""
+    if TIME_STEP.holds(step):
+        return
+    hint = Units(SECONDS_PER, spec.time_unit, "--pairs-time-unit").hint(TIME_STEP, step, step)
+    raise InvalidValueError(
+        f"{path}: column {column!r}",
+        f"the median time step of {step:g} s ({1 / step:g} Hz) is outside the plausible range "
+        f"{TIME_STEP.describe()}",
+        f"is the time column in {hint.split()[-1]}? pass {hint}"
+        if hint
+        else "give the time in seconds (or pass --pairs-time-unit ms), one row per sample",
+    )
+
+
+def bounds_fix(spec: PairsSpec) -> typing.Callable[[str, Bound, float, float], str]:
+    """The fix of a value outside its bound (check_columns), naming a unit option where another
+    unit would make every value of the column plausible."""
+    speed = Units(
+        {u: METRES_PER_SECOND_PER[u] for u in SPEED_HINTS}, spec.speed_unit, "--pairs-speed-unit"
+    )
+    length = Units(METRES_PER, spec.length_unit, "--pairs-length-unit")
+
+    def fix(column: str, bound: Bound, low: float, high: float) -> str:
+        units = speed if bound is SPEED else None if column == "t" else length
+        hint = units.hint(bound, low, high) if units is not None else None
+        if hint:
+            return (
+                f"{bound.quantity}s up to {high:g} {bound.unit}: is the file in "
+                f"{hint.split()[-1]}? pass {hint}"
+            )
+        if column == "gap" and low < bound.low:
+            return (
+                "the gap is bumper to bumper, leader's rear minus follower's front: check its "
+                "sign and --pairs-columns"
+            )
+        return (
+            f"repair or remove that row, or map the right column with --pairs-columns "
+            f"({column} must lie {bound.describe()})"
+        )
+
+    return fix
 
 
 def pair_files(path: Path) -> list[Path]:
@@ -195,6 +271,14 @@ def load_file(path: Path, mapping: dict[str, str], spec: PairsSpec) -> pl.DataFr
             "fill every pair id",
         ),
     )
+    check_columns(
+        table,
+        BOUNDS,
+        lambda row, name: (
+            f"{path}, line {row[LINE]}, column {present['time' if name == 't' else name]!r}"
+        ),
+        bounds_fix(spec),
+    )
     check_increasing(table.drop_nulls("t"), ["pair_id"], "t", str(path))
     return table.drop_nulls()
 
@@ -212,6 +296,18 @@ def finish(table: pl.DataFrame, path: Path, spec: PairsSpec, hz: float) -> pl.Da
         if accel not in filled.columns:
             filled = add_acceleration(
                 filled, keys, speed, accel, spec.accel_window_s, spec.accel_polyorder, hz
+            )
+            check_columns(
+                filled,
+                {accel: ACCELERATION},
+                lambda row, name, speed=speed: (
+                    f"{path}, pair {row['pair_id']!r}, time {row['t']:g} s, column {name!r} "
+                    f"(derived from {speed})"
+                ),
+                lambda *_: (
+                    "the speeds jump between samples: repair the spike, or supply "
+                    "ego_a and lead_a columns"
+                ),
             )
     return (
         conform(positions(filled.lazy(), spec), PAIRS)

@@ -9,6 +9,7 @@ from pathlib import Path
 import polars as pl
 
 from data_adapters import openacc
+from data_adapters.bounds import PAIRS_BOUNDS, check_columns
 from data_adapters.errors import MissingFileError
 from data_adapters.io import atomic_path
 from data_adapters.schema import PAIRS, PairData, conform
@@ -53,6 +54,12 @@ def read() -> PairData:
     with resources.as_file(sample) as path:
         pairs = pl.read_parquet(path)
         inputs = (Path(path),)
+    check_columns(
+        pairs,
+        PAIRS_BOUNDS,
+        lambda row, name: f"package data data_adapters/data/{SAMPLE_FILE}: column {name!r}",
+        lambda *_: "reinstall aa-viz, or rebuild the sample with scripts/build_sample.py",
+    )
     return PairData(
         pairs=conform(pairs.lazy(), PAIRS),
         source="sample",

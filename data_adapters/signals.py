@@ -7,6 +7,9 @@ import numpy as np
 import polars as pl
 from scipy.signal import savgol_coeffs
 
+from data_adapters.bounds import ACCEL_POLYORDER, ACCEL_WINDOW_S
+from data_adapters.errors import OptionError
+
 RUN = "_run"
 """Column numbering the contiguous runs of samples within each key (never crossing a long hole)."""
 
@@ -84,3 +87,26 @@ def add_acceleration(
     run_label = frame.select(pl.struct([*keys, RUN]).rle_id().alias("r"))["r"].to_numpy()
     accel = savgol_derivative(frame[speed].to_numpy(), run_label, window, order, 1.0 / hz)
     return frame.with_columns(pl.Series(out, accel)).filter(pl.col(out).is_not_nan())
+
+
+def check_smoothing(window_s: float, order: object, prefix: str) -> None:
+    """OptionError naming `--<prefix>-accel-window-s` or `--<prefix>-accel-polyorder` when the
+    Savitzky-Golay settings are outside bounds.ACCEL_WINDOW_S or bounds.ACCEL_POLYORDER."""
+    low, high = ACCEL_POLYORDER
+    if isinstance(order, bool) or not isinstance(order, int) or not low <= order <= high:
+        raise OptionError(
+            f"option --{prefix}-accel-polyorder {order!r}",
+            f"must be a whole number from {low} to {high} (a higher order follows the noise, and "
+            "one near the window length interpolates it: accelerations of 1e-61)",
+            f"give {low} to {high}; 2 (a local parabola) is the default",
+        )
+    if isinstance(window_s, bool) or not isinstance(window_s, int | float):
+        raise OptionError(
+            f"option --{prefix}-accel-window-s {window_s!r}", "is not a number", "give seconds"
+        )
+    if not ACCEL_WINDOW_S.holds(window_s):
+        raise OptionError(
+            f"option --{prefix}-accel-window-s {window_s!r}",
+            f"is outside {ACCEL_WINDOW_S.describe()}",
+            "give a window of about a second (1.1 s is the default)",
+        )

@@ -16,6 +16,7 @@ import numpy as np
 import polars as pl
 from tqdm import tqdm
 
+from data_adapters.bounds import ACCELERATION, FRAME_RATE, LENGTH, SPEED, WIDTH
 from data_adapters.errors import OptionError
 from data_adapters.io import atomic_path
 from data_adapters.traffic_sim import lane_markings, simulate
@@ -203,6 +204,10 @@ def _config_problem(name: str, value: object) -> str | None:
     """What to give instead of a bad SyntheticConfig value, or None when it is fine."""
     if name in ("n_recordings", "frame_rate") and not value >= 1:
         return "give a whole number of at least 1"
+    if name == "frame_rate" and not FRAME_RATE.holds(value):
+        return f"give a frame rate {FRAME_RATE.describe()} (highD: 25)"
+    if name == "safe_decel" and not 0 < value <= ACCELERATION.high:
+        return f"give a deceleration above 0 and at most {ACCELERATION.high:g} m/s^2"
     if name == "lanes_per_direction" and not 1 <= value <= 8:
         return "give 1 to 8 lanes (highD: 2 or 3)"
     if name == "road_length_m" and not 0 < value < 1500:
@@ -220,7 +225,22 @@ def _config_problem(name: str, value: object) -> str | None:
     if isinstance(value, tuple):
         ok = len(value) == 2 and all(np.isfinite(value)) and 0 <= value[0]
         ok = ok and (name.startswith("desired_speed") or value[0] <= value[1])
-        return None if ok else "give two finite values, low,high (speeds: mean,sd), not negative"
+        if not ok:
+            return "give two finite values, low,high (speeds: mean,sd), not negative"
+        return _physical_problem(name, value)
+    return None
+
+
+def _physical_problem(name: str, value: tuple[float, ...]) -> str | None:
+    """What to give instead of a range whose vehicles would leave the plausible bounds of the
+    highD reader (data_adapters.bounds), or None."""
+    if name.startswith("desired_speed") and value[0] + 5 * value[1] > SPEED.high:
+        return f"give a mean + 5 sd of at most {SPEED.high:g} m/s (bounds.SPEED)"
+    for suffix, bound in (("_length_m", LENGTH), ("_width_m", WIDTH)):
+        if name.endswith(suffix) and not (bound.holds(value[0]) and bound.holds(value[1])):
+            return f"give a low,high {bound.quantity} {bound.describe()}"
+    if name.startswith(("max_accel", "comfort_decel")) and value[1] > ACCELERATION.high:
+        return f"give at most {ACCELERATION.high:g} m/s^2 (bounds.ACCELERATION)"
     return None
 
 

@@ -14,5 +14,6 @@ ARTEFACTS = (
     "training_curves",
     "inference",
     "agents_table",
+    "agents_targets",
 )
 """every artefact, in report order; `gallery.<name>.make(run)` builds it."""

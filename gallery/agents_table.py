@@ -1,7 +1,8 @@
-"""The C-DRL inference table (Sec. IV-D): per agent and style, RMSE to the regressor beside the
-paper's 0.282 / 0.043 / 0.013 m/s^2.
+"""The inference table (Sec. IV-D): per controller and style, RMSE to the regressor after the
+headway first reaches omega (mean and 95 % interval over seeds) beside the paper's 0.282 / 0.043 /
+0.013 m/s^2.
 
-Also constraint violations, minimum headway, RMS jerk and spacing error."""
+Also avoidable violations, lambda, minimum headway, RMS jerk and spacing error."""
 
 from __future__ import annotations
 
@@ -18,7 +19,9 @@ NAME = "agents_table"
 
 def make(run: Run) -> list[Path]:
     return [
-        write_table_artefact(run, NAME, summary(run.read("eval_agents", needed_by=f"table {NAME}")))
+        write_table_artefact(
+            run, NAME, summary(run.read("eval_controllers", needed_by=f"table {NAME}"))
+        )
     ]
 
 

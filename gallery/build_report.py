@@ -12,7 +12,8 @@ from pathlib import Path
 import polars as pl
 
 from aa_viz import __version__
-from aa_viz.runs import Run
+from aa_viz.config import STYLES
+from aa_viz.runs import Run, Stale, stale_summary
 from aa_viz.sinks.html import Section, render
 from data_adapters.errors import InputError
 from data_adapters.io import write_text_atomic
@@ -55,7 +56,11 @@ TABLE_TITLES = {
     "predictor_table": "Table II: open-loop prediction error (paper_mae: the paper's value)",
     "closed_loop_table": "Closed loop along held-out traces, mean per trace",
     "cross_style": "Cross-style matrix: each style's regressor on each style's traces",
-    "agents_table": "C-DRL and Ego_DRL on held-out traces (paper_rmse: the paper's value)",
+    "agents_table": (
+        "Every controller on held-out traces, mean over seeds with 95 % intervals (RMSE to the "
+        "regressor after the headway first reaches 1 s; paper_rmse: the paper's value)"
+    ),
+    "agents_targets": "The constrained agents' targets on this run, met or not",
 }
 SECTIONS = {
     "styles": ("Driving styles", ("style_table", "style_pdfs")),
@@ -65,9 +70,36 @@ SECTIONS = {
     ),
     "agents": (
         "Constrained DRL agents",
-        ("reward_components", "training_curves", "agents_table", "inference"),
+        ("reward_components", "training_curves", "agents_table", "agents_targets", "inference"),
     ),
 }
+
+
+REPORT_COLUMNS = {
+    "tags": ("ego_a", "headway", *(f"is_{style}" for style in STYLES)),
+    "rollouts": ("trace_id", "controller", "style", "step", "t"),
+    "eval_open_loop": ("style", "model", "mae"),
+    "eval_cross_style": ("regressor_style", "trace_style"),
+}
+"""Columns the gallery scripts read, checked before anything is drawn (every other table must at
+least be readable)."""
+
+
+def check_inputs(run: Run, needed_by: str = "aa-viz report") -> dict[str, Stale]:
+    """Before anything is written: the manifest is valid and every table of the run (and every
+    agent's metrics) is readable Parquet, with REPORT_COLUMNS where they apply; stale tables are
+    decoded in full. Returns the run's stale files (the report shows them, it does not refuse)."""
+    tables = {
+        path.stem: REPORT_COLUMNS.get(path.stem)
+        for path in sorted(run.path.glob("*.parquet"))
+        if not path.name.startswith(".")
+    }
+    run.check(needed_by, optional=tables, stale_ok=True)
+    for path in sorted((run.path / "agents").rglob("*.parquet")):
+        rel = path.relative_to(run.path)
+        if not any(part.startswith(".") for part in rel.parts):
+            run.check_parquet(rel.as_posix(), needed_by)
+    return run.stale()
 
 
 def build_artefacts(run: Run) -> tuple[dict[str, list[Path]], dict[str, str]]:
@@ -95,8 +127,10 @@ def _fill(
                 section.image(path, CAPTIONS.get(path.stem, path.stem))
 
 
-def _data_section(run: Run) -> Section:
+def _data_section(run: Run, stale: dict[str, Stale] | None = None) -> Section:
     section = Section("data", "Data")
+    for line in stale_summary(stale or {}, run.path):
+        section.text(line[0].upper() + line[1:], cls="missing stale")
     ingest = run.last_step("ingest") or {}
     config = ingest.get("config") or {}
     section.text(
@@ -132,9 +166,11 @@ def _manifest_section(run: Run) -> Section:
 
 
 def build(run: Run) -> Path:
-    """Build every artefact into RUN/figures and write RUN/report.html; returns its path."""
+    """Build every artefact into RUN/figures and write RUN/report.html; returns its path. The
+    run's tables are checked first (check_inputs), and a stale run is said to be stale."""
+    stale = check_inputs(run)
     built, missing = build_artefacts(run)
-    sections = [_data_section(run)]
+    sections = [_data_section(run, stale)]
     for sid, (title, names) in SECTIONS.items():
         section = Section(sid, title)
         _fill(section, names, built, missing)

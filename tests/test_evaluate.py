@@ -126,12 +126,19 @@ def test_fit_train_evaluate_pipeline(run, capsys):
     rollouts = run.read("rollouts")
     test_ids = set(splits.filter(pl.col("split") == "test")["trace_id"])
     assert set(rollouts["trace_id"]) == test_ids
-    assert set(rollouts["controller"]) == {"human", "idm", "idm_mae", "gipps", "dnn"}
+    assert set(rollouts["controller"]) == {
+        "human",
+        "idm",
+        "idm_mae",
+        "gipps",
+        "dnn",
+        "shielded_dnn",
+    }
     assert (
         rollouts.group_by("controller").len()["len"].n_unique() == 1
     )  # every controller drives every step
     closed = run.read("eval_closed_loop")
-    assert closed.height == len(test_ids) * 5
+    assert closed.height == len(test_ids) * 6
     assert (
         closed.filter(pl.col("controller") == "idm")["spacing_rmse"].max() < 1e-9
     )  # the generating model

@@ -11,6 +11,7 @@ import pytest
 
 from aa_viz import paper
 from aa_viz.cli import main
+from aa_viz.control.agent_evaluation import EVAL_COLUMNS
 from aa_viz.runs import Run
 from aa_viz.sinks import figures
 from aa_viz.styles.classify import classify
@@ -111,27 +112,36 @@ def run(tmp_path) -> Run:
         ),
     )
     run.write_table(
-        "eval_agents",
+        "eval_controllers",
         pl.DataFrame(
             {
-                "controller": ["cdrl", "cdrl", "ego_drl"],
-                "style": ["aggressive", "normal", "aggressive"],
-                "trace_id": ["t:agg", "t:nrm", "t:agg"],
-                "n_steps": [20, 25, 20],
-                "rmse_to_regressor": [0.3, 0.05, 0.2],
-                "n_violations": [0, 0, 7],
-                "violation_share": [0.0, 0.0, 0.35],
-                "starts_in_violation": [False, False, True],
-                "n_violations_after_recovery": [0, 0, 5],
-                "min_headway": [1.05, 1.4, 0.8],
-                "rms_jerk": [0.5, 0.4, 0.9],
-                "spacing_rmse": [2.0, 1.0, 3.0],
-                "lagrange": [0.3, 0.0, 0.0],
-            }
+                "controller": ["cdrl", "cdrl", "ego_drl", "shielded_dnn"],
+                "style": ["aggressive", "normal", "aggressive", "aggressive"],
+                "seed": [0, 0, 0, None],
+                "trace_id": ["t:agg", "t:nrm", "t:agg", "t:agg"],
+                "n_steps": [20, 25, 20, 20],
+                "n_steps_after_recovery": [20, 25, 15, 20],
+                "rmse_to_regressor": [0.3, 0.05, 0.2, 0.1],
+                "rmse_to_regressor_before": [None, None, 0.4, None],
+                "rmse_to_regressor_after": [0.3, 0.05, 0.1, 0.1],
+                "rmse_to_human": [0.5, 0.3, 0.6, 0.4],
+                "rmse_to_human_before": [None, None, 0.7, None],
+                "rmse_to_human_after": [0.5, 0.3, 0.5, 0.4],
+                "n_violations": [0, 0, 7, 0],
+                "avoidable_violations": [0, 0, 5, 0],
+                "starts_in_violation": [False, False, True, False],
+                "collided": [False, False, False, False],
+                "min_headway": [1.05, 1.4, 0.8, 1.1],
+                "min_headway_after_recovery": [1.05, 1.4, 0.8, 1.1],
+                "rms_jerk": [0.5, 0.4, 0.9, 0.3],
+                "spacing_rmse": [2.0, 1.0, 3.0, 1.5],
+                "lagrange": [0.3, 0.0, 0.0, None],
+            },
+            schema=EVAL_COLUMNS,
         ),
     )
     for style in STYLE_OF.values():
-        folder = run.subdir(f"agents/{style}/cdrl")
+        folder = run.subdir(f"agents/{style}/cdrl/seed_0")
         pl.DataFrame(
             {
                 "kind": ["eval"] * 3 + ["train"],

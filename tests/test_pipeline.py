@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import shutil
 
 import polars as pl
@@ -20,6 +21,7 @@ from aa_viz.errors import OptionError
 from aa_viz.pipeline import STEPS, PipelineConfig, agent_configs, prepare, run_pipeline
 from aa_viz.predictors.calibrate import load_calibration
 from aa_viz.predictors.regressor import FEATURES, Regressor
+from aa_viz.predictors.shield import load_shield
 from aa_viz.runs import Run
 from aa_viz.sinks.rerun_streams import APPLICATION_ID
 
@@ -46,7 +48,7 @@ TABLES = (
     "eval_closed_loop_summary",
     "eval_cross_style",
     "rollouts",
-    "eval_agents",
+    "eval_controllers",
     "training_metrics",
     *(f"regressor_history_{s}" for s in STYLES),
 )
@@ -74,7 +76,11 @@ def test_every_table_reads_back_with_rows(demo):
     for name in TABLES:
         assert pl.read_parquet(run.table_path(name)).height > 0, name
     assert pl.read_parquet(run.table_path("following"))["trace_id"].n_unique() == 7
-    assert set(pl.read_parquet(run.table_path("eval_agents"))["style"]) == set(STYLES)
+    controllers = pl.read_parquet(run.table_path("eval_controllers"))
+    assert set(controllers["style"]) == set(STYLES)
+    assert {"shielded_dnn", "cdrl", "ego_drl"} <= set(controllers["controller"])
+    results = json.loads((run.path / "results.json").read_text())
+    assert {r["controller"] for r in results["controllers"]} == set(controllers["controller"])
 
 
 @pytest.mark.slow
@@ -87,6 +93,7 @@ def test_models_and_agents_load_and_predict(demo):
         assert torch.isfinite(regressor(features)).all() and regressor(features).shape == (3,)
         for stem in ("idm_mae", "gipps"):
             assert load_calibration(run.path / "models" / f"{stem}_{style}.json").loss >= 0.0
+        assert load_shield(run.path / "models" / f"shield_{style}.json").omega >= 1.0
         agent, lam = load_agent(run, style, "cdrl")
         assert 0.0 < lam < 1.0
         assert agent.act(obs, deterministic=True).abs().max() <= agent.env_cfg.a_max

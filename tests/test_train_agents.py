@@ -18,7 +18,7 @@ import torch
 from agent_data import HeadwaySeeker, following
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
-from aa_viz.control.agent_evaluation import evaluate_agents
+from aa_viz.control.agent_evaluation import evaluate_controllers, summary
 from aa_viz.control.checkpoint import load_state
 from aa_viz.control.pool import train_agents
 from aa_viz.control.style_data import style_trace_ids
@@ -195,7 +195,7 @@ def trained_run(tmp_path_factory):
 def test_killed_cli_resumes_to_the_uninterrupted_result(trained_run, tmp_path):
     run = tiny_run(tmp_path / "killed")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    checkpoint = run.path / "agents" / "normal" / "cdrl" / "checkpoint.json"
+    checkpoint = run.path / "agents" / "normal" / "cdrl" / "seed_0" / "checkpoint.json"
     proc = subprocess.Popen(
         cli(run.path), cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
@@ -211,7 +211,7 @@ def test_killed_cli_resumes_to_the_uninterrupted_result(trained_run, tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert_same_agent(
-        trained_run.path / "agents/normal/cdrl/checkpoint", checkpoint.with_suffix("")
+        trained_run.path / "agents/normal/cdrl/seed_0/checkpoint", checkpoint.with_suffix("")
     )
     whole = pl.read_parquet(trained_run.path / "training_metrics.parquet")
     assert pl.read_parquet(run.path / "training_metrics.parquet").equals(whole)
@@ -240,7 +240,10 @@ def test_agents_trained_side_by_side_equal_those_trained_in_turn(tmp_path):
         assert sorted(done) == ["cdrl", "ego_drl"]
     for controller in ("cdrl", "ego_drl"):
         assert_same_agent(
-            *(run.path / "agents" / "normal" / controller / "checkpoint" for run in runs.values())
+            *(
+                run.path / "agents/normal" / controller / "seed_0/checkpoint"
+                for run in runs.values()
+            )
         )
     tables = [
         pl.read_parquet(run.path / "training_metrics.parquet").sort("controller", "kind", "episode")
@@ -249,20 +252,45 @@ def test_agents_trained_side_by_side_equal_those_trained_in_turn(tmp_path):
     assert tables[0].equals(tables[1])
 
 
-def test_evaluate_agents_writes_eval_and_rollout_rows(trained_run):
-    table = evaluate_agents(trained_run)
+def test_evaluate_writes_eval_and_rollout_rows(trained_run):
+    table = evaluate_controllers(trained_run, ("normal",))
     assert table.height == 2 and set(table["controller"]) == {"cdrl"}  # one row per test trace
-    assert table["trace_id"].to_list() == ["toy:7", "toy:8"] and table["n_steps"].to_list() == [
-        25,
-        20,
-    ]
-    assert ((table["violation_share"] >= 0) & (table["violation_share"] <= 1)).all()
+    assert table["trace_id"].to_list() == ["toy:7", "toy:8"]
+    assert table["n_steps"].to_list() == [25, 20] and table["seed"].to_list() == [0, 0]
+    assert (table["avoidable_violations"] <= table["n_violations"]).all()
     assert table["min_headway"].is_finite().all() and (table["rmse_to_regressor"] >= 0).all()
+    assert (table["n_steps_after_recovery"] <= table["n_steps"]).all()
     rollouts = trained_run.read("rollouts")
     assert rollouts.height == 45 and rollouts["lagrange"].is_not_null().all()
-    evaluate_agents(trained_run)  # again: replaces, does not duplicate
+    evaluate_controllers(trained_run, ("normal",))  # again: replaces, does not duplicate
     assert trained_run.read("rollouts").height == 45
-    assert trained_run.read("eval_agents").equals(table)
+    assert trained_run.read("eval_controllers").equals(table)
+
+
+def test_seeds_train_independently_and_the_same_seed_repeats_in_a_fresh_process(
+    trained_run, tmp_path
+):
+    run = tiny_run(tmp_path / "seeds")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(
+        cli(run.path, "--seeds", "2"),
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    metrics = pl.read_parquet(run.path / "training_metrics.parquet")
+    assert set(metrics["seed"]) == {0, 1}
+    once = pl.read_parquet(trained_run.path / "training_metrics.parquet")
+    again = metrics.filter(pl.col("seed") == 0)
+    assert again.equals(once)  # same seed, same machine, another process: the same training
+    other = metrics.filter(pl.col("seed") == 1).drop("seed")
+    assert not other.equals(again.drop("seed"))
+    table = evaluate_controllers(run, ("normal",))
+    agg = summary(table).row(0, named=True)
+    assert agg["seeds"] == 2 and agg["rmse_to_regressor_after_ci"] is not None
 
 
 def test_unknown_ego_drl_style_is_one_line_error(tmp_path):

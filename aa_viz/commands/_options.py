@@ -75,3 +75,13 @@ def check_port(port: int) -> None:
     """Raise OptionError unless `port` (given as --port) is a TCP port number."""
     if not 1 <= port <= 65535:
         raise OptionError(f"--port {port}", "is not a TCP port", "give a number from 1 to 65535")
+
+
+def add_force_option(parser: argparse.ArgumentParser) -> None:
+    """--force: use stale inputs as they are (aa_viz.runs.Run.check)."""
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="use input tables even when the manifest says they are stale (their inputs changed "
+        "since they were written, or a command stopped before recording them)",
+    )

@@ -10,7 +10,8 @@ import functools
 
 import polars as pl
 
-from aa_viz.commands._options import add_config_options, config_from_args
+from aa_viz.commands._options import add_config_options, add_force_option, config_from_args
+from aa_viz.commands.models import LABEL_COLUMNS, SPLIT_COLUMNS, TRACE_COLUMNS
 from aa_viz.config import AGENT_PROFILES, STYLES, AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.pool import train_agents
 from aa_viz.runs import Run
@@ -36,6 +37,12 @@ def run_train_agents(args: argparse.Namespace) -> int:
     sac_cfg = config_from_args(SACConfig, args, base=sac_base)
     env_cfg = config_from_args(EnvConfig, args, base=env_base)
     train_cfg = config_from_args(AgentTrainingConfig, args, base=train_base)
+    run.check(
+        "aa-viz train-agents",
+        {"following": TRACE_COLUMNS, "splits": SPLIT_COLUMNS, "trace_styles": LABEL_COLUMNS},
+        folders=("models/dnn_*",),
+        force=args.force,
+    )
 
     recorder_for = None
     if args.record or args.connect:
@@ -98,6 +105,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--connect", metavar="URL", help="stream training curves live to a Rerun viewer at URL"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_force_option(parser)
     add_config_options(parser, SACConfig)
     add_config_options(parser, EnvConfig)
     add_config_options(parser, AgentTrainingConfig)

@@ -8,11 +8,15 @@ import argparse
 import polars as pl
 
 from aa_viz import paper
-from aa_viz.commands._options import add_config_options, config_from_args
+from aa_viz.commands._options import add_config_options, add_force_option, config_from_args
 from aa_viz.config import StylesConfig, TraceLabelConfig
 from aa_viz.runs import Run
+from aa_viz.styles.classify import INPUTS
 from aa_viz.styles.run_classification import classify_run
 from aa_viz.styles.statistics import StyleStats
+
+CLASSIFY_COLUMNS = ("trace_id", *INPUTS)
+"""Columns of `following` the classifier reads."""
 
 
 def _paper_figures(style: str) -> str:
@@ -69,6 +73,7 @@ def run_classify(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
     cfg = config_from_args(StylesConfig, args, prefix="styles")
     label_cfg = config_from_args(TraceLabelConfig, args, prefix="label")
+    run.check("aa-viz classify", {"following": CLASSIFY_COLUMNS}, force=args.force)
     stats = classify_run(run, cfg, label_cfg)
     print(format_statistics(stats))
     print(format_labels(run.read("trace_styles")))
@@ -87,6 +92,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "run", metavar="RUN", help="run folder with following.parquet (from aa-viz ingest)"
     )
+    add_force_option(parser)
     add_config_options(parser, StylesConfig, prefix="styles")
     add_config_options(parser, TraceLabelConfig, prefix="label")
     parser.set_defaults(func=run_classify)

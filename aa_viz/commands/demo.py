@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from aa_viz.commands._options import add_config_options, config_from_args
+from aa_viz.errors import RunFileError
 from aa_viz.pipeline import PipelineConfig, PipelineResult, run_pipeline
 from gallery.build_report import build
 
@@ -46,6 +47,10 @@ def format_summary(result: PipelineResult) -> str:
 
 def run_demo(args: argparse.Namespace) -> int:
     cfg = config_from_args(PipelineConfig, args)
+    if args.out.exists() and not args.out.is_dir():
+        raise RunFileError(
+            f"--out {args.out}", "is a file, not a folder", "give a new folder or a demo's folder"
+        )
     result = run_pipeline(args.out, cfg, report=build, resume=args.resume, progress=not args.quiet)
     print(format_summary(result))
     return 0

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 
 from aa_viz.errors import OptionError
-from aa_viz.runs import Run
+from aa_viz.runs import Run, stale_summary
 from gallery import ARTEFACTS
-from gallery.build_report import build
+from gallery.build_report import build, check_inputs
 
 
 def run_figure(args: argparse.Namespace) -> int:
@@ -19,14 +20,20 @@ def run_figure(args: argparse.Namespace) -> int:
             "is not a gallery artefact",
             f"use one of: {', '.join(ARTEFACTS)}",
         )
-    for path in importlib.import_module(f"gallery.{args.name}").make(Run.open(args.run)):
+    run = Run.open(args.run)
+    for line in stale_summary(check_inputs(run, "aa-viz figure"), run.path):
+        print(f"aa-viz figure: warning: {line}", file=sys.stderr)
+    for path in importlib.import_module(f"gallery.{args.name}").make(run):
         print(path)
     return 0
 
 
 def run_report(args: argparse.Namespace) -> int:
-    path = build(Run.open(args.run))
+    run = Run.open(args.run)
+    path = build(run)
     print(f"wrote {path} (open it in a browser)")
+    for line in stale_summary(run.stale(), run.path):
+        print(f"aa-viz report: warning: {line}", file=sys.stderr)
     return 0
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from aa_viz.commands._options import add_config_options, config_from_args
 from aa_viz.config import FollowingConfig
 from aa_viz.data.ingest import SOURCES, SourceOptions, counts_table, ingest, markdown_table
-from aa_viz.runs import Run
+from aa_viz.runs import Run, stale_summary
 
 # (option prefix, adapter module, config class) of the sources that take settings.
 SOURCE_CONFIGS = (
@@ -93,6 +93,12 @@ def run_ingest(args: argparse.Namespace) -> int:
         f"wrote {run.path / 'following.parquet'}: {summary.get('rows')} rows, "
         f"{summary.get('traces')} traces of {summary.get('followers')} followers"
     )
+    moved = step.get("quarantined")
+    if moved:
+        print(
+            f"moved what the previous data made ({', '.join(moved['entries'])}) to "
+            f"{run.path / moved['folder']}/: it does not match the new data (delete it when done)"
+        )
     return 0
 
 
@@ -115,4 +121,5 @@ def describe(run: Run) -> str:
             lines.append(counts_table(step["counts"]))
     lines.append("tables:")
     lines.append(markdown_table(run.table_sizes()))
+    lines += stale_summary(run.stale(), run.path)
     return "\n".join(lines)

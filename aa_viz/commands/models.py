@@ -7,17 +7,34 @@ import argparse
 
 import polars as pl
 
-from aa_viz.commands._options import add_config_options, config_from_args
+from aa_viz.commands._options import add_config_options, add_force_option, config_from_args
 from aa_viz.config import STYLES, CalibrationConfig, RegressorConfig, regressor_preset
-from aa_viz.control.agent_evaluation import evaluate_run
-from aa_viz.control.agent_evaluation import summary as agents_summary
+from aa_viz.control.agent_evaluation import evaluate_run, headline
+from aa_viz.data.batches import BATCH_COLUMNS
+from aa_viz.driving.drive import FEATURES
 from aa_viz.errors import OptionError
 from aa_viz.predictors.style_predictors import FIT_FILES, fit_baselines, train_regressors
 from aa_viz.runs import Run
 
+FLAGS = tuple(f"is_{style}" for style in STYLES)
+SPLIT_COLUMNS = ("trace_id", "split")
+LABEL_COLUMNS = ("trace_id", "label", *(f"share_{style}" for style in STYLES))
+TRACE_COLUMNS = ("trace_id", "step", *BATCH_COLUMNS)
+"""Columns of a table that traces are batched from (closed loop, agents)."""
+OPEN_LOOP_COLUMNS = ("trace_id", *FLAGS, "ego_a", "ego_v", "gap", "rel_v")
+REGRESSOR_COLUMNS = ("trace_id", *FLAGS, "ego_a", *FEATURES)
+
 
 def _styles(text: str) -> tuple[str, ...]:
     return tuple(s.strip() for s in text.split(",") if s.strip())
+
+
+def check_split_inputs(run: Run, needed_by: str, tables: dict, force: bool) -> None:
+    """Run.check of `tables` with splits.parquet, or following.parquet to split when there is
+    none yet (aa_viz.data.splits.ensure_splits)."""
+    if not run.has("splits"):
+        tables = {**tables, "following": ("trace_id",)}
+    run.check(needed_by, tables, {"splits": SPLIT_COLUMNS}, force=force)
 
 
 def run_fit(args: argparse.Namespace) -> int:
@@ -31,6 +48,10 @@ def run_fit(args: argparse.Namespace) -> int:
             f"use any of: {', '.join(FIT_FILES)}",
         )
     cfg = config_from_args(CalibrationConfig, args, prefix="fit")
+    tables: dict = {"tags": OPEN_LOOP_COLUMNS}
+    if cfg.objective == "closed_loop":
+        tables = {"tags": (*OPEN_LOOP_COLUMNS, *TRACE_COLUMNS), "trace_styles": LABEL_COLUMNS}
+    check_split_inputs(run, "aa-viz fit", tables, args.force)
     fits = fit_baselines(run, kinds, _styles(args.styles), cfg, progress=not args.quiet)
     for (kind, style), cal in fits.items():
         unit = "m/s^2 MAE" if cal.objective == "open_loop" else "m gap RMSE"
@@ -49,6 +70,7 @@ def run_train(args: argparse.Namespace) -> int:
         )
         for style in _styles(args.styles)
     }
+    check_split_inputs(run, "aa-viz train-regressors", {"tags": REGRESSOR_COLUMNS}, args.force)
     trained = train_regressors(run, configs, args.profile, progress=not args.quiet)
     for style, (model, _) in trained.items():
         m = model.meta
@@ -102,12 +124,28 @@ def format_tables(tables: dict[str, pl.DataFrame]) -> str:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    tables = evaluate_run(Run.open(args.run), _styles(args.styles), progress=not args.quiet)
+    run = Run.open(args.run)
+    run.check(
+        "aa-viz evaluate",
+        {
+            "tags": tuple(dict.fromkeys([*REGRESSOR_COLUMNS, *OPEN_LOOP_COLUMNS, *TRACE_COLUMNS])),
+            "splits": SPLIT_COLUMNS,
+            "trace_styles": LABEL_COLUMNS,
+        },
+        {"following": TRACE_COLUMNS} if (run.path / "agents").is_dir() else None,
+        folders=("models", "agents"),
+        force=args.force,
+    )
+    tables = evaluate_run(run, _styles(args.styles), progress=not args.quiet)
     print(format_tables(tables))
-    if "eval_agents" in tables:
+    if tables["eval_controllers"].height:
         with _printed_tables():
-            print("Agents on test traces (paper_rmse = the paper's RMSE to the regressor), m/s^2:")
-            print(agents_summary(tables["eval_agents"]))
+            print(
+                "Every controller on the test traces: RMSE to the regressor after the headway "
+                "first reaches 1 s [m/s^2] (mean over seeds, 95 % interval; paper_rmse = the "
+                "paper's), avoidable violations (steps), lambda:"
+            )
+            print(headline(tables["eval_controllers"]))
     return 0
 
 
@@ -123,6 +161,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated styles [default: {','.join(STYLES)}]",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_force_option(parser)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

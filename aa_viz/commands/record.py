@@ -4,28 +4,59 @@ dataset windows, and the viser 3D replay of either; options in, library calls ou
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 from pathlib import Path
 
-from aa_viz.commands._options import add_config_options, check_port, config_from_args
+from aa_viz.commands._children import call_tied
+from aa_viz.commands._options import (
+    add_config_options,
+    add_force_option,
+    check_port,
+    config_from_args,
+)
+from aa_viz.config import STYLES
 from aa_viz.errors import OptionError
-from aa_viz.runs import Run, default_run_name
+from aa_viz.runs import Run, default_run_name, stale_summary
 from aa_viz.sinks.rollout_recording import RecordingConfig, choose_traces
 from aa_viz.sinks.run_recording import record_run, trace_lengths
 from aa_viz.sinks.scene import Scene, SceneConfig, scene_from_rollouts, scene_from_tracks
 from aa_viz.sinks.scene_recording import record_scene
 from data_adapters import highd
+from data_adapters.schema import ROLLOUT, TRACKS
+
+FLAGS = tuple(f"is_{style}" for style in STYLES)
+
+
+ROLLOUT_COLUMNS = tuple(ROLLOUT)
+LENGTH_COLUMNS = ("trace_id", "ego_length", "lead_length")
+
+
+def check_rollouts(run: Run, needed_by: str, force: bool, stale_ok: bool = False) -> None:
+    """Run.check of what a recording or replay of rollouts reads."""
+    stale = run.check(
+        needed_by,
+        {"rollouts": ROLLOUT_COLUMNS, "following": LENGTH_COLUMNS},
+        {"trace_styles": ("trace_id", "label")},
+        force=force,
+        stale_ok=stale_ok,
+    )
+    for line in stale_summary(stale, run.path):
+        print(f"{needed_by}: warning: {line}", file=sys.stderr)
 
 
 def run_record(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
+    config = config_from_args(RecordingConfig, args)
+    scene_config = config_from_args(SceneConfig, args, prefix="scene")
+    if args.out and Path(args.out).is_dir():
+        raise OptionError(f"--out {args.out}", "is a folder", "give the .rrd file to write")
+    check_rollouts(run, "aa-viz record", args.force)
     out, traces = record_run(
         run,
         args.traces,
         Path(args.out) if args.out else None,
-        config_from_args(RecordingConfig, args),
-        config_from_args(SceneConfig, args, prefix="scene"),
+        config,
+        scene_config,
     )
     print(
         f"aa-viz record: {len(traces)} traces -> {out}  (open with: rerun {out})", file=sys.stderr
@@ -54,6 +85,13 @@ def dataset_scene(args: argparse.Namespace) -> tuple[Scene, Run]:
             "give a run folder with tracks.parquet, or --source highd --path DIR",
         )
     run = Run.open(args.run)
+    run.check(
+        f"aa-viz {args.command}",
+        {"tracks": tuple(TRACKS)},
+        {"tags": ("recording_id", "follower_id", "t", *FLAGS)},
+        force=args.force,
+        stale_ok=args.command == "replay",
+    )
     tags = run.scan("tags") if run.has("tags") else None
     return scene_from_tracks(
         run.scan("tracks", "aa-viz record-scene"),
@@ -91,6 +129,7 @@ def run_replay(args: argparse.Namespace) -> int:
         scene, run = dataset_scene(args)
     elif args.run:
         run = Run.open(args.run)
+        check_rollouts(run, "aa-viz replay", args.force, stale_ok=True)
         rollouts = run.read("rollouts", "aa-viz replay")
         trace = choose_traces(rollouts, [args.trace] if args.trace else None, 1)[0]
         scene = scene_from_rollouts(
@@ -108,9 +147,7 @@ def run_replay(args: argparse.Namespace) -> int:
         f"aa-viz replay: {scene.title} on http://127.0.0.1:{args.port}  (Ctrl+C stops it)",
         file=sys.stderr,
     )
-    return subprocess.call(
-        [sys.executable, "-m", "apps.replay", str(folder), "--port", str(args.port)]
-    )
+    return call_tied([sys.executable, "-m", "apps.replay", str(folder), "--port", str(args.port)])
 
 
 def _window_options(parser: argparse.ArgumentParser, required: bool) -> None:
@@ -125,6 +162,7 @@ def _window_options(parser: argparse.ArgumentParser, required: bool) -> None:
         "--source", choices=["highd"], default=None, help="read tracks from raw data instead of RUN"
     )
     parser.add_argument("--path", default=None, help="raw data folder for --source")
+    add_force_option(parser)
     add_config_options(parser, SceneConfig, prefix="scene")
 
 
@@ -147,6 +185,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument(
         "--out", default=None, help="output .rrd [default: RUN/recordings/rollouts.rrd]"
     )
+    add_force_option(rec)
     add_config_options(rec, RecordingConfig)
     add_config_options(rec, SceneConfig, prefix="scene")
     rec.set_defaults(func=run_record)

@@ -1,61 +1,79 @@
-"""Evaluation of the trained C-DRL and Ego_DRL agents on each style's held-out traces (paper
-Sec. IV-D), and the whole evaluate step (the predictors, then the agents).
+"""Evaluation of every controller on each style's held-out traces (paper Sec. IV-D): the
+predictors' rollouts and every trained agent's (each seed), scored by one set of metrics.
 
-Per-trace metrics go to `eval_agents.parquet`; the agents' rollouts replace their rows of
-`rollouts.parquet`."""
+Per-trace metrics of every controller and seed go to `eval_controllers.parquet`; the agents'
+rollouts (their first seed) replace their rows of `rollouts.parquet`. `summary` gives, per
+controller and style, the mean over seeds and its 95 % interval."""
 
 from __future__ import annotations
 
 import numpy as np
 import polars as pl
 import torch
+from scipy import stats
 from torch import nn
 
 from aa_viz import paper
 from aa_viz.config import STYLES, EnvConfig, SACConfig
-from aa_viz.control.agent_folders import AGENTS, agent_folder
-from aa_viz.control.checkpoint import load_state
+from aa_viz.control.agent_files import load_best_state
+from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.env import agent_reward_config
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.style_data import load_regressor, style_batches
 from aa_viz.control.trainer import BEST
 from aa_viz.data.batches import TraceBatch
 from aa_viz.driving.drive import FEATURES, Controller
-from aa_viz.driving.rewards import cost
+from aa_viz.driving.rewards import RewardConfig, cost
 from aa_viz.driving.rollout import simulate
 from aa_viz.predictors.evaluation import evaluate_predictors
 from aa_viz.predictors.model_files import config_from_json
 from aa_viz.runs import Run
+from data_adapters.schema import ROLLOUT
 
-EVAL_AGENTS_COLUMNS = {
+EVAL_COLUMNS = {
     "controller": pl.String,
     "style": pl.String,
+    "seed": pl.Int64,
     "trace_id": pl.String,
     "n_steps": pl.Int64,
+    "n_steps_after_recovery": pl.Int64,
     "rmse_to_regressor": pl.Float64,
+    "rmse_to_regressor_before": pl.Float64,
+    "rmse_to_regressor_after": pl.Float64,
+    "rmse_to_human": pl.Float64,
+    "rmse_to_human_before": pl.Float64,
+    "rmse_to_human_after": pl.Float64,
     "n_violations": pl.Int64,
-    "violation_share": pl.Float64,
+    "avoidable_violations": pl.Int64,
     "starts_in_violation": pl.Boolean,
-    "n_violations_after_recovery": pl.Int64,
+    "collided": pl.Boolean,
     "min_headway": pl.Float64,
+    "min_headway_after_recovery": pl.Float64,
     "rms_jerk": pl.Float64,
     "spacing_rmse": pl.Float64,
     "lagrange": pl.Float64,
 }
-"""eval_agents.parquet, one row per agent, style and test trace: RMSE [m/s^2] of the agent's
-against the regressor's acceleration at the agent's states; steps with headway < omega (count and
-share); whether the recorded trace already starts below omega, and the violation steps after the
-headway first reached omega (those the agent could have avoided; a trace that starts too close
-must first recover, which the 0.24 m/s^2 action-change limit makes take a while); minimum headway
-[s]; RMS jerk [m/s^3]; RMSE [m] of the agent's gap against the human's; the agent's lambda."""
+"""eval_controllers.parquet, one row per controller, style, seed (agents only; null otherwise) and
+test trace. RMSEs [m/s^2] of the controller's acceleration against the style's regressor at the
+controller's own states and against the recorded human's, over the whole trace and before / after
+the headway first reaches omega (a trace that starts too close must first recover: those seconds
+are the data's, not the controller's; the after-recovery RMSE to the regressor is the headline);
+steps below omega, and the avoidable ones (after recovery, or a collision); whether the trace starts
+below omega; whether the controller collided; minimum headway [s] over the trace and after
+recovery; RMS jerk [m/s^3]; RMSE [m] of the gap against the human's; the agent's lambda."""
+
+OMEGA = RewardConfig().omega
+"""[s] the headway every reported violation is measured against (Eq. 6, Sec. IV-D)."""
 
 
-def load_agent(run: Run, style: str, controller: str) -> tuple[SACLagrangian, float] | None:
+def load_agent(
+    run: Run, style: str, controller: str, seed: int = 0
+) -> tuple[SACLagrangian, float] | None:
     """The best evaluated model of an agent and its lambda, or None when it was not trained."""
-    path = agent_folder(run, style, controller) / BEST
+    path = agent_folder(run, style, controller, seed) / BEST
     if not path.with_suffix(".json").is_file():
         return None
-    state = load_state(path)
+    state = load_best_state(path)
     sac = config_from_json(SACConfig, state["sac"])
     agent = SACLagrangian(sac, EnvConfig(**state["env"]), constrained=bool(state["constrained"]))
     agent.actor.load_state_dict(state["actor"])
@@ -64,8 +82,8 @@ def load_agent(run: Run, style: str, controller: str) -> tuple[SACLagrangian, fl
 
 def agent_controller(agent: SACLagrangian, env: EnvConfig) -> Controller:
     """The agent's greedy policy as a closed-loop controller: the Eq. 7 state from the rollout's
-    state, the action limited to prev_action +- max_delta_a as in the environment (headway capped,
-    psi at the agent's own threshold omega + cost_margin, as in training)."""
+    state (headway capped, psi at the agent's own threshold omega + cost_margin, as in training).
+    The action-change limit is the step's (drive with delta_limit=env.max_delta_a)."""
     reward_cfg = agent_reward_config(env)
 
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -80,10 +98,7 @@ def agent_controller(agent: SACLagrangian, env: EnvConfig) -> Controller:
             ],
             dim=-1,
         )
-        prev = s["prev_action"]
-        return agent.act(obs, deterministic=True).clamp(
-            prev - env.max_delta_a, prev + env.max_delta_a
-        )
+        return agent.act(obs, deterministic=True)
 
     return act
 
@@ -111,121 +126,272 @@ def regressor_accel(
 
 
 def trace_metrics(
-    rollout: pl.DataFrame, following: pl.DataFrame, a_pred: np.ndarray, lam: float
+    rollout: pl.DataFrame,
+    following: pl.DataFrame,
+    a_pred: np.ndarray,
+    lam: float | None = None,
+    seed: int | None = None,
 ) -> pl.DataFrame:
-    """EVAL_AGENTS_COLUMNS of one agent's rollout (grouped by trace)."""
-    human = following.select("trace_id", "step", pl.col("gap").alias("human_gap"))
+    """EVAL_COLUMNS of the rollouts of one or more controllers (grouped by controller and trace);
+    `a_pred` [m/s^2] is the regressor's acceleration at each rollout row's state."""
+    human = following.select(
+        "trace_id", "step", pl.col("gap").alias("human_gap"), pl.col("ego_a").alias("human_a")
+    )
     rows = rollout.with_columns(a_pred=pl.Series(a_pred)).join(
         human, on=["trace_id", "step"], how="left"
     )
+    below = pl.col("headway") < OMEGA
     rows = rows.sort("controller", "trace_id", "step").with_columns(
-        recovered=(pl.col("cost") == 0).cum_max().over("controller", "trace_id")
+        recovered=(~below).cum_max().over("controller", "trace_id"),
     )
+    after, before = pl.col("recovered"), ~pl.col("recovered")
+
+    def rmse(target: str, where: pl.Expr | None = None) -> pl.Expr:
+        err = (pl.col("ego_a") - pl.col(target)) ** 2
+        return (err if where is None else err.filter(where)).mean().sqrt()
+
     return (
         rows.group_by("controller", "style", "trace_id")
         .agg(
             n_steps=pl.len().cast(pl.Int64),
-            rmse_to_regressor=((pl.col("ego_a") - pl.col("a_pred")) ** 2).mean().sqrt(),
-            n_violations=pl.col("cost").sum().cast(pl.Int64),
-            violation_share=pl.col("cost").mean(),
-            starts_in_violation=pl.col("cost").first() > 0,
-            n_violations_after_recovery=pl.col("cost")
-            .filter(pl.col("recovered"))
-            .sum()
-            .cast(pl.Int64),
+            n_steps_after_recovery=after.sum().cast(pl.Int64),
+            rmse_to_regressor=rmse("a_pred"),
+            rmse_to_regressor_before=rmse("a_pred", before),
+            rmse_to_regressor_after=rmse("a_pred", after),
+            rmse_to_human=rmse("human_a"),
+            rmse_to_human_before=rmse("human_a", before),
+            rmse_to_human_after=rmse("human_a", after),
+            n_violations=below.sum().cast(pl.Int64),
+            avoidable_violations=(below & (after | (pl.col("gap") <= 0))).sum().cast(pl.Int64),
+            starts_in_violation=below.first(),
+            collided=(pl.col("gap") <= 0).any(),
             min_headway=pl.col("headway").min(),
+            min_headway_after_recovery=pl.col("headway").filter(after).min(),
             rms_jerk=(pl.col("jerk") ** 2).mean().sqrt(),
             spacing_rmse=((pl.col("gap") - pl.col("human_gap")) ** 2).mean().sqrt(),
-            lagrange=pl.lit(lam),
         )
-        .select(list(EVAL_AGENTS_COLUMNS))
+        .with_columns(seed=pl.lit(seed, pl.Int64), lagrange=pl.lit(lam, pl.Float64))
+        .select(pl.col(name).cast(dtype) for name, dtype in EVAL_COLUMNS.items())
         .sort("controller", "style", "trace_id")
     )
 
 
 def rollout_agent(
-    run: Run,
-    style: str,
-    controller: str,
-    batch: TraceBatch,
-    regressor: nn.Module,
-    following: pl.DataFrame,
-) -> tuple[pl.DataFrame, pl.DataFrame] | None:
-    """(rollout rows, metric rows) of one trained agent on `batch`, or None when it was not
-    trained."""
-    loaded = load_agent(run, style, controller)
+    run: Run, style: str, controller: str, seed: int, batch: TraceBatch, regressor: nn.Module
+) -> tuple[pl.DataFrame, float] | None:
+    """(rollout rows, lambda) of one trained agent on `batch`, or None when it was not trained.
+    The agent drives through the one step of aa_viz.driving.step with its action-change limit."""
+    loaded = load_agent(run, style, controller, seed)
     if loaded is None:
         return None
     agent, lam = loaded
     env = agent.env_cfg
     rollout = simulate(
-        batch, agent_controller(agent, env), env.dt, style, controller, predictor=regressor, env=env
+        batch,
+        agent_controller(agent, env),
+        env.dt,
+        style,
+        controller,
+        predictor=regressor,
+        env=env,
+        delta_limit=env.max_delta_a,
     )
-    rollout = rollout.with_columns(lagrange=pl.lit(lam))
-    return rollout, trace_metrics(
-        rollout, following, regressor_accel(rollout, following, regressor, env), lam
-    )
+    return rollout.with_columns(lagrange=pl.lit(lam)), lam
 
 
-def evaluate_agents(run: Run, styles: tuple[str, ...] = STYLES) -> pl.DataFrame:
-    """Roll every trained agent out on its style's test traces; write eval_agents.parquet and
-    replace the cdrl / ego_drl rows of rollouts.parquet. Returns the eval_agents table (empty
-    without agents)."""
-    rollouts, metrics = [], []
+def evaluate_controllers(run: Run, styles: tuple[str, ...] = STYLES) -> pl.DataFrame:
+    """Score every controller in rollouts.parquet and every trained agent (each seed) on its style's
+    test traces; write eval_controllers.parquet and replace the agents' rows of rollouts.parquet by
+    their first seed's. Returns the eval_controllers table."""
+    rollouts = run.read("rollouts", "aa-viz evaluate") if run.has("rollouts") else None
+    kept = (
+        rollouts.filter(~pl.col("controller").is_in(list(AGENTS)))
+        if rollouts is not None
+        else pl.DataFrame(schema=ROLLOUT)
+    )
+    agent_rows, metrics = [], []
     for style in styles:
-        if not any((agent_folder(run, style, c) / f"{BEST}.json").is_file() for c in AGENTS):
+        if not any(trained_seeds(run, style, c) for c in AGENTS) and not kept.height:
             continue
         test = style_batches(run, style, "aa-viz evaluate")["test"]
-        following = (
-            run.scan("following").filter(pl.col("trace_id").is_in(list(test.trace_ids))).collect()
-        )
+        ids = list(test.trace_ids)
+        following = run.scan("following").filter(pl.col("trace_id").is_in(ids)).collect()
         regressor = load_regressor(run, style)
+        base = kept.filter(pl.col("style") == style)
+        if base.height:
+            metrics.append(trace_metrics(base, following, _a_pred(base, following, regressor)))
         for controller in AGENTS:
-            result = rollout_agent(run, style, controller, test, regressor, following)
-            if result is not None:
-                rollouts.append(result[0])
-                metrics.append(result[1])
-    table = pl.concat(metrics) if metrics else pl.DataFrame(schema=EVAL_AGENTS_COLUMNS)
-    run.write_table("eval_agents", table)
-    if rollouts:
-        kept = (
-            run.read("rollouts").filter(~pl.col("controller").is_in(list(AGENTS)))
-            if run.has("rollouts")
-            else None
-        )
-        run.write_table("rollouts", pl.concat([t for t in (kept, *rollouts) if t is not None]))
+            for i, seed in enumerate(trained_seeds(run, style, controller)):
+                result = rollout_agent(run, style, controller, seed, test, regressor)
+                if result is None:
+                    continue
+                rollout, lam = result
+                a_pred = _a_pred(rollout, following, regressor)
+                metrics.append(trace_metrics(rollout, following, a_pred, lam, seed))
+                if i == 0:
+                    agent_rows.append(rollout)
+    table = pl.concat(metrics) if metrics else pl.DataFrame(schema=EVAL_COLUMNS)
+    run.write_table("eval_controllers", table)
+    if agent_rows:
+        run.write_table("rollouts", pl.concat([kept, *agent_rows]))
     return table
 
 
-def summary(table: pl.DataFrame) -> pl.DataFrame:
-    """Per agent and style: mean RMSE to the regressor beside the paper's, violations, min
-    headway."""
+def _a_pred(rollout: pl.DataFrame, following: pl.DataFrame, regressor: nn.Module) -> np.ndarray:
+    return regressor_accel(rollout, following, regressor, EnvConfig())
+
+
+def interval(sd: pl.Series, n: pl.Series) -> pl.Series:
+    """Half-widths of the 95 % t-intervals of means with standard deviations `sd` over `n`
+    samples (null where n < 2)."""
+    count = n.cast(pl.Float64).to_numpy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = stats.t.ppf(0.975, np.where(count > 1, count - 1, np.nan))
+        half = t * sd.cast(pl.Float64).to_numpy() / np.sqrt(count)
+    return pl.Series(np.where(count > 1, half, np.nan)).fill_nan(None)
+
+
+PER_SEED = {
+    "rmse_to_regressor_after": pl.col("rmse_to_regressor_after").mean(),
+    "rmse_to_regressor": pl.col("rmse_to_regressor").mean(),
+    "rmse_to_human_after": pl.col("rmse_to_human_after").mean(),
+    "avoidable_violations": pl.col("avoidable_violations").sum(),
+    "n_violations": pl.col("n_violations").sum(),
+    "collisions": pl.col("collided").sum(),
+    "min_headway": pl.col("min_headway").min(),
+    "rms_jerk": pl.col("rms_jerk").mean(),
+    "spacing_rmse": pl.col("spacing_rmse").mean(),
+    "lagrange": pl.col("lagrange").first(),
+}
+"""Each seed's figure of a metric over its test traces: means, sums of counts, the lowest
+headway."""
+SUMMARY_METRICS = ("rmse_to_regressor_after", "avoidable_violations", "lagrange", "rms_jerk")
+"""The metrics `summary` gives a 95 % interval over seeds for."""
+
+
+def per_seed(table: pl.DataFrame) -> pl.DataFrame:
+    """One row per controller, style and seed (null for non-agents): PER_SEED over its traces."""
     return (
-        table.group_by("controller", "style")
+        table.group_by("controller", "style", "seed")
+        .agg(pl.len().alias("traces"), **PER_SEED)
+        .sort("controller", "style", "seed")
+    )
+
+
+def summary(table: pl.DataFrame) -> pl.DataFrame:
+    """Per controller and style: the mean over seeds of every PER_SEED figure, the 95 % interval
+    half-width (`*_ci`) of SUMMARY_METRICS, the worst seed's avoidable violations, and the paper's
+    RMSE to the regressor (Fig. inference) beside ours."""
+    seeds = per_seed(table)
+    out = (
+        seeds.group_by("controller", "style")
         .agg(
-            pl.col("trace_id").count().alias("traces"),
-            pl.col("rmse_to_regressor").mean(),
-            pl.col("n_violations").sum(),
-            pl.col("violation_share").mean(),
-            pl.col("starts_in_violation").sum().alias("traces_starting_in_violation"),
-            pl.col("n_violations_after_recovery").sum(),
-            pl.col("min_headway").min(),
-            pl.col("rms_jerk").mean(),
-            pl.col("spacing_rmse").mean(),
+            pl.len().alias("seeds"),
+            pl.col("traces").first(),
+            *[pl.col(name).mean() for name in PER_SEED],
+            *[pl.col(name).std().alias(f"{name}_sd") for name in SUMMARY_METRICS],
+            pl.col("avoidable_violations").max().alias("avoidable_violations_worst_seed"),
         )
         .with_columns(paper_rmse=pl.col("style").replace_strict(paper.AGENT_RMSE, default=None))
         .sort("controller", "style")
+    )
+    return out.with_columns(
+        interval(out[f"{name}_sd"], out["seeds"]).alias(f"{name}_ci") for name in SUMMARY_METRICS
+    ).drop(f"{name}_sd" for name in SUMMARY_METRICS)
+
+
+HEADLINE = (
+    "controller",
+    "style",
+    "seeds",
+    "rmse_to_regressor_after",
+    "rmse_to_regressor_after_ci",
+    "paper_rmse",
+    "avoidable_violations",
+    "avoidable_violations_worst_seed",
+    "lagrange",
+)
+"""The columns of `headline`: what evaluate prints and the README's results table shows."""
+
+
+def headline(table: pl.DataFrame) -> pl.DataFrame:
+    """The summary's HEADLINE columns: after-recovery RMSE to the regressor with its interval
+    beside the paper's, avoidable violations (mean and worst seed), lambda."""
+    return summary(table).select(HEADLINE)
+
+
+LAMBDA_TARGETS = {"aggressive": (">", 0.1), "normal": ("<", 0.05), "conservative": ("<", 0.05)}
+"""The selected model's lambda as the paper's Fig. learning shows it: still weighing the cost for
+aggressive traces, near 0 for normal and conservative ones."""
+
+
+def targets(table: pl.DataFrame) -> pl.DataFrame:
+    """Per style, whether C-DRL meets each target over its seeds: no avoidable violation in any
+    seed; after-recovery RMSE to the regressor no worse than the shielded DNN's (means over
+    seeds); lambda as LAMBDA_TARGETS; and that Ego_DRL still violates. Columns: style, target,
+    ours, met (null where a controller is missing)."""
+    rows = {(r["controller"], r["style"]): r for r in summary(table).iter_rows(named=True)}
+    ego = (
+        table.filter(pl.col("controller") == "ego_drl")
+        .group_by("style")
+        .agg(pl.col("n_violations").sum())
+    )
+    ego_violations = dict(ego.iter_rows())
+    out = []
+    for style in STYLES:
+        cdrl, shield = rows.get(("cdrl", style)), rows.get(("shielded_dnn", style))
+        sign, bound = LAMBDA_TARGETS[style]
+        out.append(
+            (
+                style,
+                "no avoidable violation in any seed",
+                None if cdrl is None else float(cdrl["avoidable_violations_worst_seed"]),
+                None if cdrl is None else cdrl["avoidable_violations_worst_seed"] == 0,
+            )
+        )
+        ok = None
+        if (
+            cdrl
+            and shield
+            and None not in (cdrl["rmse_to_regressor_after"], shield["rmse_to_regressor_after"])
+        ):
+            ok = cdrl["rmse_to_regressor_after"] <= shield["rmse_to_regressor_after"]
+        out.append(
+            (
+                style,
+                "RMSE after recovery <= shielded DNN's",
+                None if cdrl is None else cdrl["rmse_to_regressor_after"],
+                ok,
+            )
+        )
+        lam = None if cdrl is None else cdrl["lagrange"]
+        out.append(
+            (
+                style,
+                f"lambda {sign} {bound}",
+                lam,
+                None if lam is None else (lam > bound if sign == ">" else lam < bound),
+            )
+        )
+        if style in ego_violations:
+            out.append(
+                (style, "Ego_DRL violates", float(ego_violations[style]), ego_violations[style] > 0)
+            )
+    return pl.DataFrame(
+        out,
+        schema={"style": pl.String, "target": pl.String, "ours": pl.Float64, "met": pl.Boolean},
+        orient="row",
     )
 
 
 def evaluate_run(
     run: Run, styles: tuple[str, ...] = STYLES, progress: bool = True
 ) -> dict[str, pl.DataFrame]:
-    """The whole `evaluate` step: the predictors (aa_viz.predictors.evaluation), then the agents
-    where the run has any; records the manifest step and returns every table written."""
+    """The whole `evaluate` step: the predictors (aa_viz.predictors.evaluation), then every
+    controller's metrics with the agents where the run has any; records the manifest step and
+    returns every table written."""
     tables = evaluate_predictors(run, styles, progress=progress)
-    if (run.path / "agents").is_dir():
-        tables["eval_agents"] = evaluate_agents(run, styles)
+    tables["eval_controllers"] = evaluate_controllers(run, styles)
     run.record_step(
         "evaluate",
         {"styles": ",".join(styles)},

@@ -15,8 +15,9 @@ from torch import nn
 from aa_viz.config import EnvConfig
 from aa_viz.data.batches import TraceBatch
 from aa_viz.driving.drive import FEATURES, leader_features, predict
-from aa_viz.driving.physics import gap, headway, motion_step
+from aa_viz.driving.physics import gap, headway
 from aa_viz.driving.rewards import RewardConfig, comfort, cost, human_similarity
+from aa_viz.driving.step import advance, limit_action
 
 OBS_NAMES = ("lead_a", "headway", "ego_v", "rel_v", "prev_a", "psi")
 """State s(t) of Eq. 7: lead acceleration [m/s^2], headway theta [s], ego speed [m/s], relative
@@ -151,6 +152,19 @@ class BatchedCarFollowingEnv:
             dim=1,
         )
 
+    def controller_state(self) -> dict[str, torch.Tensor]:
+        """The slots' state as aa_viz.driving.drive gives it to a controller (STATE_KEYS, headway
+        capped), so that any controller can drive the environment."""
+        g, theta = self._headway(self.k, self.ego_x, self.ego_v)
+        lead = {name: self._at(name) for name in self.leader}
+        return lead | {
+            "ego_v": self.ego_v,
+            "gap": g,
+            "rel_v": lead["lead_v"] - self.ego_v,
+            "headway": theta.clamp(max=self.cfg.headway_cap),
+            "prev_action": self.prev_a,
+        }
+
     def reset(
         self, which: torch.Tensor | None = None, traces: torch.Tensor | None = None
     ) -> torch.Tensor:
@@ -190,22 +204,18 @@ class BatchedCarFollowingEnv:
         return predict(self.regressor, inputs).to(torch.float64).reshape(-1)
 
     def step(self, action: torch.Tensor) -> StepResult:
-        """Apply accelerations `action` [N]: clipped to [a_min, a_max] and to prev_a +- limit, then
-        raised where needed so that speed stays >= 0 (no reversing, as in
-        aa_viz.driving.drive.drive)."""
+        """Apply accelerations `action` [N] through the one step of aa_viz.driving.step (limits
+        with the current action-change limit, Eq. 12, gap, headway, collision)."""
         cfg, active = self.cfg, ~self.done
-        a = action.to(torch.float64).reshape(-1).clamp(cfg.a_min, cfg.a_max)
-        a = torch.minimum(torch.maximum(a, self.prev_a - self.limit), self.prev_a + self.limit)
-        a = torch.maximum(a, -self.ego_v / cfg.dt)
+        a = limit_action(action.reshape(-1), self.prev_a, self.ego_v, cfg, cfg.dt, self.limit)
         a_pred = self.predicted_acceleration()
         jerk = (a - self.prev_a) / cfg.dt
         r_h, r_c = human_similarity(a - a_pred, self.reward_cfg), comfort(jerk, self.reward_cfg)
-        x, v = motion_step(self.ego_x, self.ego_v, a, cfg.dt)
-        v = v.clamp(min=0.0)  # rounding only: a >= -v / dt
         last = self.end
         k = torch.minimum(self.k + 1, last)
-        g, theta = self._headway(k, x, v)
-        collided = g <= 0.0
+        lead_next = tuple(self._at(name, k) for name in ("lead_x", "lead_length", "ego_length"))
+        moved = advance(self.ego_x, self.ego_v, a, lead_next, cfg.dt)
+        x, v, g, theta, collided = moved.x, moved.v, moved.gap, moved.headway, moved.collided
         c = torch.where(collided, 1.0, cost(theta, self.reward_cfg))
 
         def keep(new: torch.Tensor, old: torch.Tensor) -> torch.Tensor:

@@ -18,7 +18,7 @@ from typing import Any
 import polars as pl
 
 from aa_viz.config import STYLES, AgentTrainingConfig, EnvConfig, SACConfig
-from aa_viz.control.agent_folders import AGENTS, agent_folder
+from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.style_data import load_regressor, style_batches
 from aa_viz.control.trainer import METRICS, train_agent
 from aa_viz.errors import OptionError
@@ -37,15 +37,16 @@ def train_style(
     recorder=None,
     position: int = 0,
 ) -> pl.DataFrame:
-    """Train the `controller` agent of `style` on the style's train traces of `run` (validation on
-    its val traces) with the style's regressor; returns its metrics with style and controller
-    columns."""
+    """Train the `controller` agent of `style` with seed train_cfg.seed on the style's train traces
+    of `run` (validation on its val traces) with the style's regressor; returns its metrics with
+    style, controller and seed columns."""
     batches = style_batches(run, style)
+    seed = train_cfg.seed
     metrics = train_agent(
         batches["train"],
         batches["val"],
         load_regressor(run, style),
-        agent_folder(run, style, controller),
+        agent_folder(run, style, controller, seed),
         sac_cfg,
         env_cfg,
         train_cfg,
@@ -53,19 +54,24 @@ def train_style(
         resume=resume,
         progress=progress,
         recorder=recorder,
-        label=f"{controller} {style}",
+        label=f"{controller} {style} seed {seed}",
         position=position,
     )
-    return metrics.with_columns(style=pl.lit(style), controller=pl.lit(controller))
+    return metrics.with_columns(
+        style=pl.lit(style), controller=pl.lit(controller), seed=pl.lit(seed, pl.Int64)
+    )
 
 
 def all_metrics(run: Run) -> pl.DataFrame:
-    """Every trained agent's training_metrics.parquet, with style and controller columns."""
+    """Every trained agent's training_metrics.parquet, with style, controller and seed columns."""
     frames = [
-        pl.read_parquet(path).with_columns(style=pl.lit(style), controller=pl.lit(controller))
+        pl.read_parquet(path).with_columns(
+            style=pl.lit(style), controller=pl.lit(controller), seed=pl.lit(seed, pl.Int64)
+        )
         for style in STYLES
         for controller in AGENTS
-        if (path := agent_folder(run, style, controller) / METRICS).is_file()
+        for seed in trained_seeds(run, style, controller)
+        if (path := agent_folder(run, style, controller, seed) / METRICS).is_file()
     ]
     return pl.concat(frames) if frames else pl.DataFrame()
 
@@ -157,13 +163,18 @@ def train_agents(
     recorder_for=None,
     on_done=None,
 ) -> pl.DataFrame:
-    """Train every agent of `agents_to_train`, train_cfg.workers at a time; after each, rewrite the
-    run's training_metrics.parquet (all agents so far); finally record the manifest step.
+    """Train every agent of `agents_to_train` with train_cfg.seeds seeds each (train_cfg.seed,
+    train_cfg.seed + 1, ...), train_cfg.workers at a time; after each, rewrite the run's
+    training_metrics.parquet (all agents so far); finally record the manifest step.
 
-    `recorder_for(style, controller)` may give a training recorder (closed after the agent;
-    picklable when workers > 1); `on_done(style, controller, metrics)` is called after each agent
-    (e.g. to print)."""
-    agents = agents_to_train(styles, train_cfg.ego_drl_styles)
+    `recorder_for(style, controller)` may give a training recorder for the first seed (closed
+    after the agent; picklable when workers > 1); `on_done(style, controller, metrics)` is called
+    after each agent (e.g. to print)."""
+    agents = [
+        (style, controller, train_cfg.seed + i)
+        for style, controller in agents_to_train(styles, train_cfg.ego_drl_styles)
+        for i in range(train_cfg.seeds)
+    ]
     workers = min(train_cfg.workers or len(os.sched_getaffinity(0)), len(agents))
     jobs = [
         AgentJob(
@@ -172,13 +183,13 @@ def train_agents(
             controller,
             sac_cfg,
             env_cfg,
-            train_cfg,
+            dataclasses.replace(train_cfg, seed=seed),
             resume,
             progress,
-            recorder_for,
+            recorder_for if seed == train_cfg.seed else None,
             position=i if workers > 1 else 0,
         )
-        for i, (style, controller) in enumerate(agents)
+        for i, (style, controller, seed) in enumerate(agents)
     ]
     for style, controller, metrics in finished_jobs(jobs, workers):
         run.write_table("training_metrics", all_metrics(run))

@@ -3,9 +3,10 @@ extract car-following traces and write them into a run folder atomically, with t
 
 from __future__ import annotations
 
+import contextlib
+import datetime as dt
 import os
 import shutil
-import tempfile
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -17,8 +18,15 @@ from tqdm import tqdm
 
 from aa_viz.config import FollowingConfig
 from aa_viz.data.extract import COUNT_SCHEMA, FollowingResult, extract_batches
-from aa_viz.errors import OptionError
-from aa_viz.runs import Run, default_run_name
+from aa_viz.errors import OptionError, RunFileError
+from aa_viz.runs import (
+    MANIFEST,
+    QUARANTINE_PREFIX,
+    STAGING_LOCK,
+    Run,
+    default_run_name,
+    staging_folder,
+)
 from data_adapters.errors import InvalidValueError
 from data_adapters.pairing import pairs_from_tracks
 from data_adapters.schema import PairData
@@ -195,16 +203,110 @@ def _merged(seen: list[PairData]) -> PairData:
     return replace(seen[0], inputs=tuple(p for d in seen for p in d.inputs), tracks=tracks)
 
 
-def _publish(staging: Path, out: Path, has_tracks: bool) -> Run:
-    """Move every staged entry into `out` (rename, replacing older versions)."""
+DOWNSTREAM = (
+    "tags.parquet",
+    "trace_styles.parquet",
+    "style_summary.parquet",
+    "splits.parquet",
+    "eval_*.parquet",
+    "rollouts.parquet",
+    "regressor_history_*.parquet",
+    "training_metrics.parquet",
+    "models",
+    "agents",
+    "recordings",
+    "figures",
+    "replay",
+    "report.html",
+)
+"""What a run holds besides its ingested data: everything made from `following` or `tracks`,
+which a re-ingest moves to RUN/stale-<time>/."""
+REPLACED = ("following.parquet", "tracks.parquet", "synthetic")
+"""What ingest writes (its previous versions join the quarantined artefacts)."""
+
+
+def _downstream(out: Path) -> list[Path]:
+    found: dict[Path, None] = {}
+    for pattern in DOWNSTREAM:
+        for path in sorted(out.glob(pattern)):
+            found[path] = None
+    return list(found)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _quarantine(out: Path) -> Path | None:
+    """Move the run's downstream artefacts, with its previous data and a copy of its manifest
+    (together a run folder of their own), to OUT/stale-<time>/; None when there are none. Each
+    move is one rename: a kill midway leaves the moved ones there and the others in place, both
+    consistent with the manifest."""
+    entries = _downstream(out)
+    if not entries:
+        return None
+    folder = out / f"{QUARANTINE_PREFIX}{dt.datetime.now():%Y%m%d-%H%M%S}"
+    suffix = 1
+    while folder.exists():
+        suffix += 1
+        folder = out / f"{QUARANTINE_PREFIX}{dt.datetime.now():%Y%m%d-%H%M%S}-{suffix}"
+    folder.mkdir()
+    if (out / MANIFEST).is_file():
+        shutil.copy2(out / MANIFEST, folder / MANIFEST)
+    for entry in [*entries, *(out / name for name in REPLACED if (out / name).exists())]:
+        os.replace(entry, folder / entry.name)
+    return folder
+
+
+def _publish(staging: Path, out: Path, step: dict[str, Any], has_tracks: bool) -> Run:
+    """Move the staged tables into `out` together with their manifest step.
+
+    A new (or empty) `out`: the staging folder, manifest included, becomes `out` in one rename.
+    An existing one: under the run's manifest lock, the artefacts the new data make stale are
+    quarantined, the manifest (its history plus this step) is replaced, then each staged entry
+    (rename, replacing the older version); a kill in between leaves tables that do not match the
+    manifest, which every command then reports as stale."""
+    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
+        stage = Run(staging)
+        manifest = {"created": dt.datetime.now().isoformat(timespec="seconds"), "steps": [step]}
+        stage.write_json(MANIFEST, manifest)
+        os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700; a run folder is a plain one
+        with contextlib.suppress(OSError):
+            out.rmdir()
+        try:
+            os.rename(staging, out)
+        except OSError:  # another process made `out` meanwhile: publish into it as below
+            (staging / MANIFEST).unlink(missing_ok=True)
+        else:
+            (out / STAGING_LOCK).unlink(missing_ok=True)  # (a stray one is swept: Run.sweep)
+            return Run(out)
     run = Run.create(out)
-    if not has_tracks:
-        run.table_path("tracks").unlink(missing_ok=True)
-    for entry in sorted(staging.iterdir()):
-        target = out / entry.name
-        if target.is_dir():
-            shutil.rmtree(target)
-        os.replace(entry, target)
+    with run.locked():
+        try:
+            manifest = run.manifest()
+        except RunFileError:  # re-ingest is how a broken run starts over: keep the bad one aside
+            os.replace(out / MANIFEST, out / f"{MANIFEST}.invalid")
+            manifest = {"steps": []}
+        quarantined = _quarantine(out)
+        if quarantined is not None:
+            step["quarantined"] = {
+                "folder": quarantined.name,
+                "entries": sorted(p.name for p in quarantined.iterdir() if p.name != MANIFEST),
+            }
+        manifest.setdefault("created", dt.datetime.now().isoformat(timespec="seconds"))
+        manifest.setdefault("steps", []).append(step)
+        run.write_json(MANIFEST, manifest)
+        if not has_tracks:
+            run.table_path("tracks").unlink(missing_ok=True)
+        for entry in sorted(staging.iterdir()):
+            if entry.name == STAGING_LOCK:
+                continue
+            target = out / entry.name
+            if target.is_dir():
+                shutil.rmtree(target)
+            os.replace(entry, target)
     return run
 
 
@@ -236,52 +338,63 @@ def ingest(
     tracks.parquet where the source has tracks) into `out` (default runs/ingest-<time>), then
     record the manifest step (config with the max_duration_s used, input hashes, counts per
     filter, attribution). Everything is staged in a hidden folder beside `out` and moved in only
-    on success: on any error `out` is left as it was. The counts are in
-    `run.last_step("ingest")["counts"]`."""
+    on success, with the manifest (see _publish): on any error `out` is left as it was. Into an
+    existing run, the artefacts made from its previous data are moved to OUT/stale-<time>/
+    (the step's "quarantined"). The counts are in `run.last_step("ingest")["counts"]`."""
     cfg = source_following(source, following or FollowingConfig())
     options = options or SourceOptions()
     out = Path(out) if out is not None else Path("runs") / default_run_name("ingest")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    if out.exists() and not out.is_dir():
+        raise RunFileError(
+            f"--out {out}", "is a file, not a folder", "give a new folder or a run folder"
+        )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RunFileError(
+            f"--out {out}",
+            f"cannot be created ({err.strerror})",
+            "give a folder path whose parents are folders you may write to",
+        ) from err
     bar = tqdm(total=4, desc=f"ingest {source}", unit="step", disable=not progress)
     try:
-        bar.set_postfix_str("reading")
-        seen: list[PairData] = []
-        batches = _keeping(read_source(source, path, options, staging), seen)
-        bar.update()
-        bar.set_postfix_str("extracting traces")
-        result = extract_batches(batches, cfg)
-        bar.update()
-        bar.set_postfix_str("writing tables")
-        stage = Run(staging)
-        outputs = [stage.write_table("following", result.following).name]
-        data = _merged(seen)
-        if data.tracks is not None:
-            outputs.append(stage.write_table("tracks", data.tracks).name)
-        bar.update()
-        run = _publish(staging, out, data.tracks is not None)
-        inputs = [
-            out / p.relative_to(staging) if p.is_relative_to(staging) else p
-            for p in map(Path, data.inputs)
-        ]
-        bar.set_postfix_str("hashing inputs")
-        run.record_step(
-            "ingest",
-            config={"following": cfg, "source": source, "path": path, "options": options},
-            inputs=inputs,
-            counts=result.counts.to_dicts(),
-            outputs=outputs,
-            extra={
-                "source": data.source,
-                "hz": data.hz,
-                "attribution": data.attribution,
-                "summary": _summary(result),
-            },
-        )
-        bar.update()
+        with staging_folder(out) as staging:
+            bar.set_postfix_str("reading")
+            seen: list[PairData] = []
+            batches = _keeping(read_source(source, path, options, staging), seen)
+            bar.update()
+            bar.set_postfix_str("extracting traces")
+            result = extract_batches(batches, cfg)
+            bar.update()
+            bar.set_postfix_str("writing tables")
+            stage = Run(staging)
+            outputs = [stage.write_table("following", result.following).name]
+            data = _merged(seen)
+            if data.tracks is not None:
+                outputs.append(stage.write_table("tracks", data.tracks).name)
+            bar.update()
+            bar.set_postfix_str("hashing inputs")
+            inputs = {
+                str(out / p.relative_to(staging) if p.is_relative_to(staging) else p): p
+                for p in map(Path, data.inputs)
+            }
+            step = stage.make_step(
+                "ingest",
+                config={"following": cfg, "source": source, "path": path, "options": options},
+                inputs=inputs,
+                counts=result.counts.to_dicts(),
+                outputs=outputs,
+                extra={
+                    "source": data.source,
+                    "hz": data.hz,
+                    "attribution": data.attribution,
+                    "summary": _summary(result),
+                },
+            )
+            run = _publish(staging, out, step, data.tracks is not None)
+            bar.update()
     finally:
         bar.close()
-        shutil.rmtree(staging, ignore_errors=True)
     return run
 
 

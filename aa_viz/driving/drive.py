@@ -12,6 +12,7 @@ import torch
 from aa_viz.config import EnvConfig
 from aa_viz.data.batches import TraceBatch
 from aa_viz.driving import physics
+from aa_viz.driving.step import advance, limit_action
 
 Controller = Callable[[dict[str, torch.Tensor]], torch.Tensor]
 """Maps the state (dict of [N] or [P, N] float64 tensors, keys STATE_KEYS) to accelerations
@@ -70,31 +71,31 @@ def drive(
     dt: float = 0.08,
     env: EnvConfig = DEFAULT_ENV,
     population: int = 0,
+    delta_limit: float | None = None,
 ) -> dict[str, torch.Tensor]:
     """Run `controller` on every trace at once; returns TRACKED tensors [N, T] ([P, N, T] with a
-    population).
+    population) and `alive` (bool, same shape): False after the first step that collided.
 
-    The ego starts at the recorded position and speed of step 0, the previous action at the recorded
-    acceleration. Each step: gap and headway from the simulated ego (Eq. 1), headway capped at
-    env.headway_cap in the state only, action clipped to [a_min, a_max] and raised where needed so
-    that speed stays >= 0 (no reversing), then Eq. 12. `population` > 0 starts P copies, for
-    controllers whose parameters broadcast as [P, 1] (calibration)."""
+    The ego starts at the recorded position and speed of step 0, the previous action at the
+    recorded acceleration. Each step: gap and headway from the simulated ego (Eq. 1), headway
+    capped at env.headway_cap in the state only, then the one step of aa_viz.driving.step (action
+    limits, with the action-change limit `delta_limit` when given, and Eq. 12). A collision ends a
+    trace as it ends an agent's episode: the rows after it are not alive. `population` > 0 starts P
+    copies, for controllers whose parameters broadcast as [P, 1] (calibration)."""
     shape = (population, batch.n) if population else (batch.n,)
     x = batch["ego_x"][:, 0].expand(shape).clone()
     v = batch["ego_v"][:, 0].expand(shape).clone()
     prev = batch["ego_a"][:, 0].expand(shape).clone()
     out: dict[str, list[torch.Tensor]] = {name: [] for name in TRACKED}
-    # step-major copies, so each step reads contiguous rows: the leader's features and the position
-    # its rear bumper would have for an ego at x = 0 (gap = that - ego_x)
+    # step-major copies, so each step reads contiguous rows: the leader's features, its position
+    # and the two vehicles' lengths
     leader = {
         name: values.T.contiguous() for name, values in leader_features(batch, slice(None)).items()
     }
-    rear = physics.gap(
-        batch["lead_x"], 0.0, batch["lead_length"], batch["ego_length"]
-    ).T.contiguous()
+    body = [batch[name].T.contiguous() for name in ("lead_x", "lead_length", "ego_length")]
+    g = physics.gap(body[0][0], x, body[1][0], body[2][0])
+    hw = physics.headway(g, v)
     for k in range(batch.steps):
-        g = rear[k] - x
-        hw = physics.headway(g, v)
         lead = {name: values[k] for name, values in leader.items()}
         state = {
             "ego_v": v,
@@ -104,10 +105,13 @@ def drive(
             "prev_action": prev,
             **lead,
         }
-        a = controller(state).clamp(env.a_min, env.a_max)
-        a = torch.maximum(a, -v / dt)
+        a = limit_action(controller(state), prev, v, env, dt, delta_limit)
         for name, value in zip(TRACKED, (x, v, a, g, hw), strict=True):
             out[name].append(value)
-        x, v = physics.motion_step(x, v, a, dt)
-        v, prev = v.clamp(min=0.0), a
-    return {name: torch.stack(values, dim=-1) for name, values in out.items()}
+        nxt = min(k + 1, batch.steps - 1)
+        moved = advance(x, v, a, (body[0][nxt], body[1][nxt], body[2][nxt]), dt)
+        x, v, g, hw, prev = moved.x, moved.v, moved.gap, moved.headway, a
+    track = {name: torch.stack(values, dim=-1) for name, values in out.items()}
+    hit = (track["gap"] <= 0.0).to(torch.int64)
+    track["alive"] = (hit.cumsum(dim=-1) - hit) == 0
+    return track

@@ -43,11 +43,11 @@ def rollout_frame(
 ) -> pl.DataFrame:
     """The ROLLOUT table of tracked [N, T] tensors: jerk = (a_k - a_{k-1}) / dt with a_{-1} the
     recorded acceleration of step 0; r_h against `predictor` at the rollout's own states (null
-    without one)."""
+    without one). Steps after a collision (track["alive"] False) are left out."""
     a = track["ego_a"]
     jerk = torch.diff(a, dim=1, prepend=batch["ego_a"][:, :1]) / dt
     columns = {
-        **track,
+        **{name: track[name] for name in TRACKED},
         "jerk": jerk,
         "reward_comfort": rewards.comfort(jerk, reward),
         "cost": rewards.cost(track["headway"], reward),
@@ -56,7 +56,7 @@ def rollout_frame(
     if predictor is not None:
         xi = a - _predicted(batch, track["ego_v"], track["headway"], predictor, env)
         columns["reward_human"] = rewards.human_similarity(xi, reward)
-    mask = batch.mask.numpy()
+    mask = (batch.mask & track["alive"] if "alive" in track else batch.mask).numpy()
     rows, steps = np.nonzero(mask)
     frame = pl.DataFrame(
         {
@@ -83,9 +83,11 @@ def simulate(
     predictor: torch.nn.Module | None = None,
     env: EnvConfig = DEFAULT_ENV,
     reward: rewards.RewardConfig = DEFAULT_REWARD,
+    delta_limit: float | None = None,
 ) -> pl.DataFrame:
-    """Closed loop of `controller` (called `name`) on all traces of `batch`, as a ROLLOUT table."""
-    track = drive(batch, controller, dt, env)
+    """Closed loop of `controller` (called `name`) on all traces of `batch`, as a ROLLOUT table;
+    `delta_limit` [m/s^2 per step] is the action-change limit of the agents (None: no limit)."""
+    track = drive(batch, controller, dt, env, delta_limit=delta_limit)
     return rollout_frame(batch, track, name, style, dt, predictor, env, reward)
 
 

@@ -20,7 +20,8 @@ from aa_viz.data.batches import TraceBatch
 from aa_viz.driving.drive import drive
 from aa_viz.errors import ModelFileError, OptionError
 from aa_viz.predictors import gipps, idm
-from aa_viz.predictors.model_files import read_model_json
+from aa_viz.predictors.model_files import check_keys, number, read_model_json
+from data_adapters.bounds import ACCELERATION, GAP, HEADWAY, SPEED
 from data_adapters.io import write_text_atomic
 
 FORMAT = "aa-viz-calibration/1"
@@ -209,25 +210,57 @@ def save_calibration(path: str | Path, cal: Calibration, style: str = "", **meta
     return write_text_atomic(path, json.dumps(doc, indent=2) + "\n")
 
 
+PARAM_BOUNDS: dict[str, tuple[float, float, bool]] = {
+    "v0": (0.0, SPEED.high, True),
+    "T": (0.0, HEADWAY.high, True),
+    "tau": (0.0, HEADWAY.high, True),
+    "s0": (0.0, GAP.high, False),
+    "a": (0.0, ACCELERATION.high, True),
+    "b": (0.0, ACCELERATION.high, True),
+    "b_lead": (0.0, ACCELERATION.high, True),
+    "delta": (0.0, 100.0, True),
+}
+"""(low, high, low excluded) of each IDM / Gipps parameter in a calibration file: v0 [m/s] a speed
+(bounds.SPEED), T and tau [s] headways (bounds.HEADWAY), s0 [m] a gap (0 allowed: BOUNDS' lower
+end), a, b, b_lead [m/s^2] accelerations (bounds.ACCELERATION), delta [-] IDM's exponent (4).
+Zero or negative v0, T, a or b make the models divide by zero or take roots of negatives."""
+DOC_KEYS = ("format", "kind", "style", "params", "objective", "loss", "n", "seconds", "meta")
+
+
 def load_calibration(path: str | Path) -> Calibration:
     """Read a file written by save_calibration; ModelFileError for a missing, corrupt or foreign
-    file."""
+    file, an unknown field, or a parameter that is not a finite number within PARAM_BOUNDS
+    (NaN, negative or zero), naming the field."""
     path = Path(path)
     fix = "refit it with `aa-viz fit RUN`"
+    where = f"calibration {path}"
     doc = read_model_json(path, "calibration", FORMAT, fix)
     if doc.get("kind") not in KINDS:
-        raise ModelFileError(
-            f"calibration {path}", f"has an unknown model kind {doc.get('kind')!r}", fix
-        )
+        raise ModelFileError(where, f"has an unknown model kind {doc.get('kind')!r}", fix)
     try:
-        params = KINDS[doc["kind"]][0](**doc["params"])
-        return Calibration(
-            doc["kind"],
-            params,
-            doc["objective"],
-            float(doc["loss"]),
-            int(doc["n"]),
-            float(doc["seconds"]),
-        )
-    except (TypeError, KeyError, ValueError) as err:
-        raise ModelFileError(f"calibration {path}", f"has bad fields ({err})", fix) from err
+        check_keys(doc, DOC_KEYS, where, fix, required=DOC_KEYS[1:-1])
+        cls, _ = KINDS[doc["kind"]]
+        names = tuple(f.name for f in dataclasses.fields(cls))
+        check_keys(doc["params"], names, f"{where}: params", fix)
+    except ModelFileError as err:
+        raise ModelFileError(err.where, f"has bad fields ({err.problem})", fix) from err
+    params = {}
+    for name, value in doc["params"].items():
+        low, high, low_open = PARAM_BOUNDS[name]
+        at = f"{where}: field 'params.{name}'"
+        params[name] = number(value, at, fix, low, high)
+        if low_open and params[name] <= low:
+            raise ModelFileError(at, f"is {value!r}, must be above {low:g}", fix)
+    if doc["objective"] not in ("open_loop", "closed_loop"):
+        raise ModelFileError(f"{where}: field 'objective'", f"is {doc['objective']!r}", fix)
+    n = doc["n"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ModelFileError(f"{where}: field 'n'", f"is {n!r}, not a count", fix)
+    return Calibration(
+        doc["kind"],
+        cls(**params),
+        doc["objective"],
+        number(doc["loss"], f"{where}: field 'loss'", fix, 0.0),
+        n,
+        number(doc["seconds"], f"{where}: field 'seconds'", fix, 0.0),
+    )

@@ -16,6 +16,7 @@ from aa_viz.errors import RunError
 from aa_viz.predictors.controllers import dnn_controller, gipps_controller, idm_controller
 from aa_viz.predictors.gipps import gipps_accel
 from aa_viz.predictors.idm import idm_accel
+from aa_viz.predictors.shield import shield_controller
 from aa_viz.predictors.style_predictors import (
     StylePredictors,
     check_styles,
@@ -24,6 +25,9 @@ from aa_viz.predictors.style_predictors import (
     style_batch,
 )
 from aa_viz.runs import Run
+
+DEFAULT_DT = 0.08
+"""[s] the analysis step the closed-loop rollouts use (simulate's default, Sec. IV-A)."""
 
 ERROR_THRESHOLD = 0.21
 """[m/s^2] the paper's DNN error is below this for 80 % of the rows (Sec. IV-C)."""
@@ -112,13 +116,14 @@ def summarize(per_trace: pl.DataFrame, by=("style", "controller")) -> pl.DataFra
 
 
 def closed_loop(batch: TraceBatch, style: str, preds: StylePredictors) -> pl.DataFrame:
-    """ROLLOUT rows of human, idm, idm_mae, gipps and dnn on the style's test traces (r_h vs its
-    DNN)."""
+    """ROLLOUT rows of human, idm, idm_mae, gipps, dnn and shielded_dnn on the style's test traces
+    (r_h vs its DNN)."""
     controllers = {
         "idm": idm_controller(preds.idm),
         "idm_mae": idm_controller(preds.idm_mae),
         "gipps": gipps_controller(preds.gipps),
         "dnn": dnn_controller(preds.dnn),
+        "shielded_dnn": shield_controller(preds.dnn, preds.shield, DEFAULT_DT),
     }
     frames = [human_rollout(batch, style, predictor=preds.dnn)]
     frames += [

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,13 @@ from tqdm import tqdm
 from aa_viz.config import RegressorConfig
 from aa_viz.driving.drive import FEATURES
 from aa_viz.errors import ModelFileError, OptionError
-from aa_viz.predictors.model_files import config_from_json, read_model_json
+from aa_viz.predictors.model_files import (
+    check_keys,
+    check_shapes,
+    config_from_json,
+    number,
+    read_model_json,
+)
 from data_adapters.io import atomic_path, write_text_atomic
 
 TARGET = "ego_a"
@@ -83,32 +90,72 @@ class Regressor(torch.nn.Module):
 
     @classmethod
     def load(cls, path: str | Path) -> Regressor:
-        """Read a model written by `save` (eval mode); ModelFileError for a missing, corrupt or
-        foreign file."""
+        """Read a model written by `save` (eval mode); ModelFileError for a missing, corrupt,
+        foreign or crafted file. The JSON is validated against RegressorConfig (unknown keys,
+        types, ranges, network size caps) and the tensor shapes against the safetensors header
+        before the network is built: nothing is allocated for a file that does not fit."""
         stem = Path(path).with_suffix("")
-        doc = _read_doc(stem.with_suffix(".json"))
+        weights = stem.with_suffix(".safetensors")
+        cfg, mean, std, meta = _read_doc(stem.with_suffix(".json"))
+        check_shapes(weights, state_shapes(cfg), "model", FIX)
         try:
-            cfg = config_from_json(RegressorConfig, doc["config"])
-            model = cls(cfg, doc["scaler"]["mean"], doc["scaler"]["std"], doc.get("meta"))
-            model.load_state_dict(load_file(str(stem.with_suffix(".safetensors"))))
+            model = cls(cfg, mean, std, meta)
+            model.load_state_dict(load_file(str(weights)))
         except (OSError, SafetensorError, RuntimeError, TypeError, KeyError, ValueError) as err:
             raise ModelFileError(
                 f"model {stem}.safetensors",
                 f"cannot be loaded ({type(err).__name__}: {str(err)[:120]})",
-                "retrain it with `aa-viz train-regressors RUN`",
+                FIX,
             ) from err
         return model.eval()
 
 
-def _read_doc(path: Path) -> dict:
-    """The model JSON, checked to be ours and to list exactly our features."""
-    fix = "retrain it with `aa-viz train-regressors RUN`"
-    doc = read_model_json(path, "regressor", FORMAT, fix)
+FIX = "retrain it with `aa-viz train-regressors RUN`"
+DOC_KEYS = ("format", "features", "target", "config", "scaler", "meta")
+"""The fields of a regressor's JSON file (all required but meta)."""
+
+
+def state_shapes(cfg: RegressorConfig) -> dict[str, tuple[int, ...]]:
+    """The state_dict shapes of `Regressor(cfg, ...)`, computed without building it (a test
+    checks them against the module): Linear layers at net.0, net.3, ... (each followed by ReLU
+    and Dropout), the output layer last, and the scaler buffers."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    width = len(FEATURES)
+    for i, units in enumerate((*cfg.hidden, 1)):
+        shapes[f"net.{3 * i}.weight"] = (units, width)
+        shapes[f"net.{3 * i}.bias"] = (units,)
+        width = units
+    return shapes | {"mean": (len(FEATURES),), "std": (len(FEATURES),)}
+
+
+def _read_doc(path: Path) -> tuple[RegressorConfig, list[float], list[float], dict]:
+    """(config, scaler mean, scaler std, meta) of the model JSON, checked to be ours, to list
+    exactly our features and target, and to hold only known, well-typed fields."""
+    doc = read_model_json(path, "regressor", FORMAT, FIX)
+    where = f"model {path}"
+    check_keys(doc, DOC_KEYS, where, FIX, required=DOC_KEYS[:-1])
     if doc.get("features") != list(FEATURES):
         raise ModelFileError(
-            f"model {path}", f"has features {doc.get('features')}, expected {list(FEATURES)}", fix
+            where, f"has features {doc.get('features')}, expected {list(FEATURES)}", FIX
         )
-    return doc
+    if doc["target"] != TARGET:
+        raise ModelFileError(
+            f"{where}: field 'target'", f"is {doc['target']!r}, not {TARGET!r}", FIX
+        )
+    cfg = config_from_json(RegressorConfig, doc["config"], f"{where}: config", FIX)
+    scaler = check_keys(doc["scaler"], ("mean", "std"), f"{where}: scaler", FIX, ("mean", "std"))
+    values = {}
+    for name, low in (("mean", -math.inf), ("std", 0.0)):
+        at = f"{where}: field 'scaler.{name}'"
+        if not isinstance(scaler[name], list) or len(scaler[name]) != len(FEATURES):
+            raise ModelFileError(at, f"must list {len(FEATURES)} numbers, one per feature", FIX)
+        values[name] = [number(v, at, FIX, low=low) for v in scaler[name]]
+    if not all(v > 0 for v in values["std"]):
+        raise ModelFileError(f"{where}: field 'scaler.std'", "must be above 0", FIX)
+    meta = doc.get("meta", {})
+    if not isinstance(meta, dict):
+        raise ModelFileError(f"{where}: field 'meta'", "is not a JSON object", FIX)
+    return cfg, values["mean"], values["std"], meta
 
 
 def feature_matrix(rows: pl.DataFrame) -> np.ndarray:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import polars as pl
 
-from aa_viz.config import STYLES, CalibrationConfig, RegressorConfig
+from aa_viz.config import STYLES, CalibrationConfig, EnvConfig, RegressorConfig
 from aa_viz.data.batches import TraceBatch, batch_traces
 from aa_viz.data.splits import ensure_splits, style_trace_ids, with_split
 from aa_viz.errors import OptionError, RunError
@@ -23,6 +23,7 @@ from aa_viz.predictors.calibrate import (
 from aa_viz.predictors.gipps import GippsParams
 from aa_viz.predictors.idm import IDM_PRESETS, IDMParams
 from aa_viz.predictors.regressor import Regressor, train_regressor
+from aa_viz.predictors.shield import ShieldParams, fit_shield, load_shield, save_shield
 from aa_viz.runs import Run
 
 DEFAULT_CALIBRATION = CalibrationConfig()
@@ -131,6 +132,7 @@ def train_regressors(
     `configs` (e.g. regressor_preset(style, profile)); rows split as each config's split_by says;
     records the manifest step."""
     tags = run.read("tags", "aa-viz train-regressors")
+    trace_styles = run.read("trace_styles", "aa-viz train-regressors")
     splits = ensure_splits(run)
     out = {}
     check_styles(configs)
@@ -140,13 +142,18 @@ def train_regressors(
         model.meta["profile"] = profile
         model.save(model_path(run, "dnn", style, ".json"))
         run.write_table(f"regressor_history_{style}", history)
+        fitted_shield(run, style, model, tags, trace_styles, splits, refit=True)
         out[style] = (model, history)
     run.record_step(
         "train-regressors",
         configs,
         inputs=[run.table_path("tags")],
         counts={s: m.meta for s, (m, _) in out.items()},
-        outputs=["splits.parquet", *[f"models/dnn_{s}.safetensors" for s in out]],
+        outputs=[
+            "splits.parquet",
+            *[f"models/dnn_{s}.safetensors" for s in out],
+            *[f"models/shield_{s}.json" for s in out],
+        ],
     )
     return out
 
@@ -164,6 +171,7 @@ class StylePredictors:
     idm: IDMParams
     idm_mae: IDMParams
     gipps: GippsParams
+    shield: ShieldParams
 
 
 def load_predictors(run: Run, style: str) -> StylePredictors:
@@ -183,6 +191,33 @@ def load_predictors(run: Run, style: str) -> StylePredictors:
                 str(path), "missing (needed by aa-viz evaluate)", "run `aa-viz fit RUN` first"
             )
         fitted[kind] = load_calibration(path).params
-    return StylePredictors(
-        Regressor.load(dnn_json), IDM_PRESETS[style], fitted["idm"], fitted["gipps"]
-    )
+    dnn = Regressor.load(dnn_json)
+    tags, trace_styles = run.read("tags", "aa-viz evaluate"), run.read("trace_styles")
+    shield = fitted_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
+    return StylePredictors(dnn, IDM_PRESETS[style], fitted["idm"], fitted["gipps"], shield)
+
+
+def fitted_shield(
+    run: Run,
+    style: str,
+    dnn: Regressor,
+    tags: pl.DataFrame,
+    trace_styles: pl.DataFrame,
+    splits: pl.DataFrame,
+    refit: bool = False,
+) -> ShieldParams:
+    """The style's shield parameters from `models/shield_<style>.json`, fitted on the style's
+    training traces (aa_viz.predictors.shield.fit_shield) and saved when missing or `refit`."""
+    path = model_path(run, "shield", style, ".json")
+    if path.is_file() and not refit:
+        return load_shield(path)
+    train = style_batch(tags, trace_styles, splits, style, "train")
+    if train is None:
+        raise RunError(
+            str(run.path),
+            f"has no training traces labelled {style!r} to fit the shield on",
+            "classify more data or drop the style",
+        )
+    params, grid = fit_shield(train, dnn, EnvConfig())
+    save_shield(path, params, style, grid)
+    return params

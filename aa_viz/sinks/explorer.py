@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from aa_viz.errors import RunError
-from aa_viz.runs import Run, step_attribution
+from aa_viz.errors import RunError, RunFileError
+from aa_viz.runs import Run, stale_summary, step_attribution
 from aa_viz.styles.classify import TAG_FLAGS
 from aa_viz.styles.statistics import StyleStats, filter_tags, style_statistics
 
@@ -131,18 +131,27 @@ def load_view(path: str | Path) -> pl.DataFrame:
     categorical = [
         pl.col(c).cast(pl.Categorical) for c in ("recording_id", "trace_id", "vehicle_class")
     ]
-    labels = run.scan("trace_styles").select(
+    labels = run.scan(
+        "trace_styles", needed_by="the explorer", columns=("trace_id", "label")
+    ).select(
         pl.col("trace_id").cast(pl.Categorical),
         pl.col("label").fill_null("unlabelled").cast(pl.Categorical),
     )
-    return (
-        run.scan("tags")
+    view = (
+        run.scan("tags", needed_by="the explorer", columns=VIEW_COLUMNS)
         .select(VIEW_COLUMNS)
         .with_columns(categorical)
         .join(labels, on="trace_id", how="left")
         .with_columns(pl.col("label").fill_null("unlabelled"))
-        .collect()
     )
+    try:
+        return view.collect()
+    except (pl.exceptions.PolarsError, OSError) as err:
+        raise RunFileError(
+            f"{run.table_path('tags')} or trace_styles.parquet",
+            f"does not decode: damaged ({str(err).strip().splitlines()[0][:200]})",
+            f"re-run `aa-viz classify {run.path}`",
+        ) from err
 
 
 def filter_choices(view: pl.DataFrame) -> FilterChoices:
@@ -322,6 +331,13 @@ def data_source(step: dict[str, Any]) -> str:
     """Which source the run was ingested from (e.g. "highd", "sample"), or "unknown"."""
     config = step.get("config") if isinstance(step.get("config"), dict) else {}
     return str(step.get("source") or config.get("source") or "unknown")
+
+
+def stale_lines(path: str | Path) -> list[str]:
+    """One line per cause of staleness in the run: which tables are stale, why, and what to
+    re-run (aa_viz.runs.Run.stale); empty for a run that is up to date."""
+    run = Run.open(path)
+    return stale_summary(run.stale(), run.path)
 
 
 def run_steps(path: str | Path) -> pl.DataFrame:

@@ -38,6 +38,7 @@ RC = {
 CONTROLLER_LABELS = {
     "human": "human (data)",
     "dnn": "DNN regressor",
+    "shielded_dnn": "shielded DNN",
     "idm": "IDM preset",
     "idm_mae": "IDM-MAE",
     "gipps": "Gipps",

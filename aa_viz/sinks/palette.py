@@ -24,6 +24,7 @@ SERIES_COLORS: tuple[str, ...] = ("#000000", "#E69F00", "#56B4E9", "#CC79A7", "#
 CONTROLLER_COLORS: dict[str, str] = {
     "human": "#009E73",
     "dnn": "#56B4E9",
+    "shielded_dnn": "#AA4499",  # Tol purple: Okabe–Ito has no eighth colour that shows on dark
     "idm": "#E69F00",
     "idm_mae": "#F0E442",
     "gipps": "#CC79A7",

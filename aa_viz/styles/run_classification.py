@@ -18,7 +18,9 @@ def classify_run(
     label_cfg: TraceLabelConfig = TraceLabelConfig(),
 ) -> StyleStats:
     """Classify the run's `following`: write tags, trace_styles and style_summary, record the step
-    in the manifest, and return the statistics."""
+    in the manifest, and return the statistics. Every input (the manifest, following and its
+    columns and values) is checked before the first table is written."""
+    run.manifest()  # a broken manifest.json fails here, before any table is written
     following = run.scan("following", needed_by="aa-viz classify")
     source = str(run.table_path("following"))
     n_rows = check_inputs(following, source)

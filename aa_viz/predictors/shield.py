@@ -1,0 +1,157 @@
+"""The shielded regressor (`shielded_dnn`): a style's DNN with a discrete-time control-barrier
+filter that keeps the time headway at or above omega; the bar the constrained agents must clear.
+
+The barrier is h = gap - omega_s * v (h >= 0 is headway >= omega_s). With the leader's current
+acceleration held over one step dt, the next h is linear in the ego's acceleration a, and the
+discrete CBF condition h(t + dt) >= (1 - decay) h(t) gives an upper bound on a:
+
+    a <= (decay * h + rel_v * dt + lead_a * dt^2 / 2) / (omega_s * dt + dt^2 / 2)
+
+The shield applies min(a_dnn, bound) (then the usual limits [a_min, a_max]). Its two parameters,
+the kept headway omega_s = omega + margin [s] and decay in (0, 1], are chosen on the style's
+training traces only: the fewest avoidable violations (below omega after first reaching it), then
+the lowest RMSE to the regressor after recovery."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from itertools import product
+from pathlib import Path
+
+import polars as pl
+import torch
+
+from aa_viz.config import EnvConfig
+from aa_viz.data.batches import TraceBatch
+from aa_viz.driving.drive import FEATURES, Controller, drive, leader_features, predict
+from aa_viz.errors import ModelFileError
+from aa_viz.predictors.model_files import read_model_json
+from data_adapters.io import write_text_atomic
+
+FORMAT = "aa-viz-shield/1"
+"""Marker in every shield JSON."""
+MARGINS = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3)
+"""[s] candidate margins above omega for the kept headway omega_s. Our choice."""
+DECAYS = (0.02, 0.05, 0.1, 0.2, 0.4, 1.0)
+"""[-] candidate CBF decay rates per step: small = brake early and gently, 1 = only the next
+step must be safe. Our choice."""
+
+
+@dataclass(frozen=True)
+class ShieldParams:
+    """The shield's parameters (see the module docstring)."""
+
+    omega: float = 1.0
+    """[s] the headway the barrier keeps, omega + margin."""
+    decay: float = 0.2
+    """[-] the discrete CBF decay rate in (0, 1]."""
+
+    def __post_init__(self) -> None:
+        if not (self.omega > 0 and 0 < self.decay <= 1):
+            raise ValueError(f"shield needs omega > 0 and 0 < decay <= 1, got {self}")
+
+
+def shield_bound(
+    state: dict[str, torch.Tensor],
+    omega: float | torch.Tensor,
+    decay: float | torch.Tensor,
+    dt: float,
+) -> torch.Tensor:
+    """[m/s^2] the largest acceleration that keeps the discrete CBF condition for `state` (the
+    uncapped `gap` and `rel_v` of aa_viz.driving.drive's state, the leader's `lead_a`); omega [s]
+    and decay broadcast against the state (a population of [P, 1] parameters)."""
+    h = state["gap"] - omega * state["ego_v"]
+    reach = state["rel_v"] * dt + 0.5 * state["lead_a"] * dt * dt
+    return (decay * h + reach) / (omega * dt + 0.5 * dt * dt)
+
+
+def shielded_controller(
+    regressor: torch.nn.Module,
+    omega: float | torch.Tensor,
+    decay: float | torch.Tensor,
+    dt: float,
+) -> Controller:
+    """The regressor's acceleration, lowered to the shield's bound wherever it is above it."""
+
+    def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
+        flat = {name: s[name].expand_as(s["ego_v"]).reshape(-1) for name in FEATURES}
+        a_dnn = predict(regressor.eval(), flat).to(s["ego_v"].dtype).reshape(s["ego_v"].shape)
+        return torch.minimum(a_dnn, shield_bound(s, omega, decay, dt))
+
+    return act
+
+
+def shield_controller(regressor: torch.nn.Module, p: ShieldParams, dt: float) -> Controller:
+    """The shielded regressor with parameters `p`."""
+    return shielded_controller(regressor, p.omega, p.decay, dt)
+
+
+def shield_scores(
+    batch: TraceBatch,
+    regressor: torch.nn.Module,
+    omegas: list[float],
+    decays: list[float],
+    env: EnvConfig,
+) -> pl.DataFrame:
+    """Per parameter pair (omega_s, decay), driven together as one population on `batch`: the
+    avoidable violations (steps below env.omega after the headway first reached it, collisions
+    included) and the RMSE [m/s^2] to the regressor after that point."""
+    omega = torch.tensor(omegas, dtype=torch.float64).reshape(-1, 1)
+    decay = torch.tensor(decays, dtype=torch.float64).reshape(-1, 1)
+    controller = shielded_controller(regressor, omega, decay, env.dt)
+    track = drive(batch, controller, env.dt, env, population=len(omegas))
+    valid = batch.mask & track["alive"]
+    below = (track["headway"] < env.omega) | (track["gap"] <= 0)
+    recovered = torch.cummax((~below & valid).to(torch.int64), dim=-1).values.bool() & valid
+    lead = leader_features(batch, slice(None))
+    inputs = {name: value.expand_as(track["ego_v"]) for name, value in lead.items()}
+    inputs |= {"ego_v": track["ego_v"], "headway": track["headway"].clamp(max=env.headway_cap)}
+    a_pred = predict(regressor.eval(), {k: v[recovered] for k, v in inputs.items()})
+    err = torch.zeros_like(track["ego_a"])
+    err[recovered] = (track["ego_a"][recovered] - a_pred.to(torch.float64).reshape(-1)) ** 2
+    n = recovered.sum(dim=(1, 2))
+    return pl.DataFrame(
+        {
+            "omega": omegas,
+            "decay": decays,
+            "avoidable_violations": (below & recovered).sum(dim=(1, 2)).numpy(),
+            "rmse_after": (err.sum(dim=(1, 2)) / n.clamp(min=1)).sqrt().numpy(),
+        }
+    )
+
+
+def fit_shield(
+    batch: TraceBatch, regressor: torch.nn.Module, env: EnvConfig
+) -> tuple[ShieldParams, pl.DataFrame]:
+    """The grid MARGINS x DECAYS scored on `batch` (training traces), and the best parameters:
+    fewest avoidable violations, then lowest RMSE after recovery, then the smallest margin."""
+    pairs = list(product(MARGINS, DECAYS))
+    grid = shield_scores(
+        batch, regressor, [env.omega + m for m, _ in pairs], [d for _, d in pairs], env
+    ).with_columns(margin=pl.Series([m for m, _ in pairs]))
+    grid = grid.sort("avoidable_violations", "rmse_after", "margin", "decay")
+    best = grid.row(0, named=True)
+    return ShieldParams(omega=best["omega"], decay=best["decay"]), grid
+
+
+def save_shield(path: Path, p: ShieldParams, style: str, grid: pl.DataFrame) -> Path:
+    doc = {"format": FORMAT, "style": style, "params": dataclasses.asdict(p)}
+    doc["fit"] = grid.to_dicts()
+    write_text_atomic(path, json.dumps(doc, indent=1))
+    return path
+
+
+def load_shield(path: Path) -> ShieldParams:
+    """The shield parameters saved at `path`; ModelFileError for a missing or foreign file."""
+    fix = "re-run `aa-viz train-regressors RUN` to fit the shield again"
+    doc = read_model_json(path, "shield", FORMAT, fix)
+    params = doc.get("params")
+    names = {f.name for f in dataclasses.fields(ShieldParams)}
+    if not isinstance(params, dict) or set(params) != names:
+        raise ModelFileError(f"shield {path}", f"needs params with exactly {sorted(names)}", fix)
+    try:
+        return ShieldParams(**{k: float(v) for k, v in params.items()})
+    except (TypeError, ValueError) as err:
+        raise ModelFileError(f"shield {path}", f"has invalid params ({err})", fix) from err

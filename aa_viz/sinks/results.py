@@ -1,0 +1,211 @@
+"""A run's headline results as one JSON artefact (`results.json`), and the Markdown tables the
+README and the docs render from it, so that no published number is typed by hand.
+
+`headline_results(run)` collects the figures from the run's tables; `results_table(doc)` renders
+the README's results table; `replace_block(text, name, body)` swaps a generated block between
+`<!-- results:NAME -->` and `<!-- /results:NAME -->` markers."""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import platform
+import re
+from typing import Any
+
+import polars as pl
+
+from aa_viz import paper
+from aa_viz.config import STYLES
+from aa_viz.control.agent_evaluation import summary, targets
+from aa_viz.runs import Run, git_commit, versions
+
+FORMAT = "aa-viz-results/1"
+"""Marker of a results document."""
+SUMMARY_FIELDS = (
+    "seeds",
+    "traces",
+    "rmse_to_regressor_after",
+    "rmse_to_regressor_after_ci",
+    "rmse_to_human_after",
+    "avoidable_violations",
+    "avoidable_violations_ci",
+    "avoidable_violations_worst_seed",
+    "collisions",
+    "lagrange",
+    "lagrange_ci",
+    "min_headway",
+    "rms_jerk",
+)
+"""The per-(controller, style) figures kept from aa_viz.control.agent_evaluation.summary."""
+
+
+def machine() -> dict[str, Any]:
+    """Cores, load average and platform of this machine, for the record beside the figures."""
+    return {
+        "cores": os.cpu_count(),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+    }
+
+
+def headline_results(run: Run) -> dict[str, Any]:
+    """Open-loop MAE per style and model, every controller's summary over seeds and Ego_DRL's
+    share of steps below omega, with the paper's values and where they come from."""
+    open_loop = run.read("eval_open_loop", "the results artefact")
+    controllers = run.read("eval_controllers", "the results artefact")
+    rollouts = run.read("rollouts", "the results artefact")
+    ego = (
+        rollouts.filter(pl.col("controller") == "ego_drl")
+        .group_by("style")
+        .agg(share=(pl.col("cost") > 0).mean())
+    )
+    steps = run.manifest().get("steps", [])
+    agents_step = next((s for s in reversed(steps) if s.get("command") == "train-agents"), {})
+    return {
+        "format": FORMAT,
+        "run": str(run.path),
+        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "commit": git_commit(),
+        "versions": versions(),
+        "machine": machine(),
+        "agent_config": agents_step.get("config"),
+        "open_loop_mae": {
+            style: {
+                row["model"]: row["mae"]
+                for row in open_loop.filter(pl.col("style") == style).iter_rows(named=True)
+            }
+            for style in STYLES
+        },
+        "paper_open_loop_mae": paper.MAE,
+        "controllers": [
+            {k: row[k] for k in ("controller", "style", *SUMMARY_FIELDS)}
+            for row in summary(controllers).iter_rows(named=True)
+        ],
+        "paper_agent_rmse": paper.AGENT_RMSE,
+        "ego_drl_share_below_omega": dict(ego.iter_rows()),
+        "targets": targets(controllers).to_dicts(),
+    }
+
+
+def _controller(doc: dict[str, Any], controller: str, style: str) -> dict[str, Any] | None:
+    for row in doc["controllers"]:
+        if row["controller"] == controller and row["style"] == style:
+            return row
+    return None
+
+
+def _number(value: float | None, digits: int = 3) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def _with_ci(row: dict[str, Any] | None, name: str, digits: int = 3) -> str:
+    if row is None or row.get(name) is None:
+        return "–"
+    ci = row.get(f"{name}_ci")
+    return _number(row[name], digits) + ("" if ci is None else f" ± {ci:.{digits}f}")
+
+
+def _row(label: str, cells: list[str]) -> str:
+    return f"| {label} | " + " | ".join(cells) + " |"
+
+
+def results_table(doc: dict[str, Any]) -> str:
+    """The README's results table from a results document: open-loop MAE beside the paper's,
+    C-DRL and the shielded regressor after recovery (mean ± 95 % interval over seeds), avoidable
+    violations, lambda, Ego_DRL below omega, and whether C-DRL clears the shield."""
+    mae, ref = doc["open_loop_mae"], doc["paper_open_loop_mae"]
+    lines = ["| | " + " | ".join(STYLES) + " |", "|---|" + "---|" * len(STYLES)]
+    for model, name in (("dnn", "DNN"), ("idm_mae", "IDM-MAE"), ("idm", "IDM preset")):
+        cells = [
+            f"{_number(mae.get(s, {}).get(model))} ({_number(ref.get(s, {}).get(model))})"
+            for s in STYLES
+        ]
+        lines.append(_row(f"open-loop MAE, {name} [m/s²] (paper)", cells))
+    cdrl = {s: _controller(doc, "cdrl", s) for s in STYLES}
+    shield = {s: _controller(doc, "shielded_dnn", s) for s in STYLES}
+    seeds = max((r["seeds"] for r in cdrl.values() if r), default=0)
+    lines.append(
+        _row(
+            f"C-DRL RMSE to the regressor after recovery [m/s²], {seeds} seed(s) (paper)",
+            [
+                f"{_with_ci(cdrl[s], 'rmse_to_regressor_after')} "
+                f"({_number(doc['paper_agent_rmse'].get(s))})"
+                for s in STYLES
+            ],
+        )
+    )
+    lines.append(
+        _row(
+            "shielded DNN RMSE to the regressor after recovery [m/s²]",
+            [_with_ci(shield[s], "rmse_to_regressor_after") for s in STYLES],
+        )
+    )
+    lines.append(
+        _row(
+            "C-DRL clears the shielded DNN (lower RMSE, no avoidable violation)",
+            [_clears(cdrl[s], shield[s]) for s in STYLES],
+        )
+    )
+    for name, rows in (("C-DRL", cdrl), ("shielded DNN", shield)):
+        lines.append(
+            _row(
+                f"{name} avoidable violations [steps, mean (worst seed)]",
+                [_violations(rows[s]) for s in STYLES],
+            )
+        )
+    lines.append(
+        _row(
+            "C-DRL λ of the selected model",
+            [_with_ci(cdrl[s], "lagrange", 2) for s in STYLES],
+        )
+    )
+    below = doc["ego_drl_share_below_omega"]
+    lines.append(
+        _row(
+            "Ego_DRL steps below 1 s headway",
+            [f"{below[s]:.0%}" if s in below else "–" for s in STYLES],
+        )
+    )
+    return "\n".join(lines)
+
+
+def targets_table(doc: dict[str, Any]) -> str:
+    """The targets of the constrained agents, per style, met or not, with our figure."""
+    lines = ["| style | target | ours | met |", "|---|---|---|---|"]
+    for row in doc.get("targets", []):
+        met = {True: "yes", False: "**no**", None: "–"}[row["met"]]
+        value = row["ours"]
+        ours = "–" if value is None else f"{value:.0f}" if value == int(value) else f"{value:.3g}"
+        lines.append(f"| {row['style']} | {row['target']} | {ours} | {met} |")
+    return "\n".join(lines)
+
+
+def _violations(row: dict[str, Any] | None) -> str:
+    if row is None:
+        return "–"
+    return f"{row['avoidable_violations']:.1f} ({row['avoidable_violations_worst_seed']})"
+
+
+def _clears(cdrl: dict[str, Any] | None, shield: dict[str, Any] | None) -> str:
+    if cdrl is None or shield is None:
+        return "–"
+    safe = cdrl["avoidable_violations_worst_seed"] == 0
+    better = cdrl["rmse_to_regressor_after"] <= shield["rmse_to_regressor_after"]
+    if safe and better:
+        return "yes"
+    reasons = [] if better else ["higher RMSE"]
+    return "no: " + ", ".join(reasons + ([] if safe else ["violates"]))
+
+
+def replace_block(text: str, name: str, body: str) -> str:
+    """`text` with the block between `<!-- results:name -->` and `<!-- /results:name -->`
+    replaced by `body`; ValueError when the markers are missing."""
+    pattern = re.compile(
+        rf"(<!-- results:{re.escape(name)} -->\n).*?(<!-- /results:{re.escape(name)} -->)",
+        re.DOTALL,
+    )
+    if not pattern.search(text):
+        raise ValueError(f"no <!-- results:{name} --> block")
+    return pattern.sub(lambda m: m.group(1) + body.rstrip("\n") + "\n" + m.group(2), text, count=1)

@@ -1,0 +1,80 @@
+"""The published results come from the committed artefact: the README's and the agents section's
+tables equal what scripts/render_results.py renders from docs/results/demo.json; the renderer's
+cells by hand on a small document."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from aa_viz.sinks.results import FORMAT, replace_block, results_table
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def render_script():
+    spec = importlib.util.spec_from_file_location(
+        "render_results", ROOT / "scripts/render_results.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_committed_docs_match_the_committed_results():
+    script = render_script()
+    doc = json.loads(script.DEMO_JSON.read_text())
+    assert doc["format"] == FORMAT
+    for path, text in script.render(doc).items():
+        assert path.read_text() == text, f"{path} differs: run python scripts/render_results.py"
+
+
+def _row(controller, style, rmse, ci, worst, lam=0.0):
+    return {
+        "controller": controller,
+        "style": style,
+        "seeds": 3,
+        "rmse_to_regressor_after": rmse,
+        "rmse_to_regressor_after_ci": ci,
+        "avoidable_violations": float(worst) / 2,
+        "avoidable_violations_worst_seed": worst,
+        "lagrange": lam,
+        "lagrange_ci": None,
+    }
+
+
+def test_results_table_by_hand():
+    doc = {
+        "open_loop_mae": {"aggressive": {"dnn": 0.1934, "idm_mae": 0.3, "idm": 2.0}},
+        "paper_open_loop_mae": {"aggressive": {"dnn": 0.1356, "idm_mae": 0.3936, "idm": 2.0357}},
+        "paper_agent_rmse": {"aggressive": 0.282, "normal": 0.043},
+        "controllers": [
+            _row("cdrl", "aggressive", 0.25, 0.0123, 0, lam=0.31),
+            _row("shielded_dnn", "aggressive", 0.3, None, 0),
+            _row("cdrl", "normal", 0.05, 0.01, 2),
+            _row("shielded_dnn", "normal", 0.04, None, 0),
+        ],
+        "ego_drl_share_below_omega": {"aggressive": 0.894},
+    }
+    lines = results_table(doc).splitlines()
+    assert lines[0] == "| | aggressive | normal | conservative |"
+    assert lines[2] == "| open-loop MAE, DNN [m/s²] (paper) | 0.193 (0.136) | – (–) | – (–) |"
+    cdrl = next(line for line in lines if line.startswith("| C-DRL RMSE"))
+    assert (
+        "3 seed(s)" in cdrl and "| 0.250 ± 0.012 (0.282) | 0.050 ± 0.010 (0.043) | – (–) |" in cdrl
+    )
+    clears = next(line for line in lines if line.startswith("| C-DRL clears"))
+    assert clears.endswith("| yes | no: higher RMSE, violates | – |")
+    assert lines[-1] == "| Ego_DRL steps below 1 s headway | 89% | – | – |"
+
+
+def test_replace_block_swaps_only_the_named_block():
+    text = "a\n<!-- results:demo -->\nold\n<!-- /results:demo -->\nb\n"
+    assert replace_block(text, "demo", "new") == (
+        "a\n<!-- results:demo -->\nnew\n<!-- /results:demo -->\nb\n"
+    )
+    with pytest.raises(ValueError, match="results:other"):
+        replace_block(text, "other", "x")
