@@ -64,7 +64,7 @@ def run_record(args: argparse.Namespace) -> int:
     return 0
 
 
-def dataset_scene(args: argparse.Namespace) -> tuple[Scene, Run]:
+def dataset_scene(args: argparse.Namespace, command: str) -> tuple[Scene, Run]:
     """The scene of `--recording/--start/--duration` from a run's tracks or from
     `--source highd --path`."""
     config = config_from_args(SceneConfig, args, prefix="scene")
@@ -86,11 +86,11 @@ def dataset_scene(args: argparse.Namespace) -> tuple[Scene, Run]:
         )
     run = Run.open(args.run)
     run.check(
-        f"aa-viz {args.command}",
+        f"aa-viz {command}",
         {"tracks": tuple(TRACKS)},
         {"tags": ("recording_id", "follower_id", "t", *FLAGS)},
         force=args.force,
-        stale_ok=args.command == "replay",
+        stale_ok=command == "replay",
     )
     tags = run.scan("tags") if run.has("tags") else None
     return scene_from_tracks(
@@ -105,7 +105,7 @@ def dataset_scene(args: argparse.Namespace) -> tuple[Scene, Run]:
 
 
 def run_record_scene(args: argparse.Namespace) -> int:
-    scene, run = dataset_scene(args)
+    scene, run = dataset_scene(args, "record-scene")
     name = f"scene-{args.recording}-{args.start:g}s-{args.duration:g}s.rrd"
     out = Path(args.out) if args.out else run.subdir("recordings") / name
     record_scene(scene, out, key=str(Path(args.path or run.path).resolve()))
@@ -126,7 +126,7 @@ def run_record_scene(args: argparse.Namespace) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     check_port(args.port)
     if args.recording is not None:
-        scene, run = dataset_scene(args)
+        scene, run = dataset_scene(args, "replay")
     elif args.run:
         run = Run.open(args.run)
         check_rollouts(run, "aa-viz replay", args.force, stale_ok=True)

@@ -218,6 +218,7 @@ DOWNSTREAM = (
     "figures",
     "replay",
     "report.html",
+    "results.json",
 )
 """What a run holds besides its ingested data: everything made from `following` or `tracks`,
 which a re-ingest moves to RUN/stale-<time>/."""
