@@ -418,7 +418,7 @@ class Run:
         except (pl.exceptions.PolarsError, OSError, ValueError) as err:
             raise RunFileError(
                 f"{path}",
-                f"is unreadable: truncated or not a Parquet table ({_first_line(err)})",
+                f"is unreadable: truncated or not a Parquet table ({first_line(err)})",
                 f"re-run `{rerun_text(producer_of(path.name), self.path)}`",
             ) from err
         if columns is not None:
@@ -446,7 +446,7 @@ class Run:
         except (pl.exceptions.PolarsError, OSError) as err:
             raise RunFileError(
                 f"{self.table_path(name)}",
-                f"does not decode: damaged ({_first_line(err)})",
+                f"does not decode: damaged ({first_line(err)})",
                 f"re-run `{rerun_text(producer_of(name + '.parquet'), self.path)}`",
             ) from err
 
@@ -460,7 +460,7 @@ class Run:
             raise RunFileError(
                 f"{path}",
                 f"is unreadable (needed by {needed_by}): truncated or not a Parquet table "
-                f"({_first_line(err)})",
+                f"({first_line(err)})",
                 f"re-run `{rerun_text(producer_of(rel), self.path)}`",
             ) from err
 
@@ -480,7 +480,7 @@ class Run:
         except (pl.exceptions.PolarsError, OSError) as err:
             raise RunFileError(
                 f"{path}",
-                f"does not decode: damaged ({_first_line(err)})",
+                f"does not decode: damaged ({first_line(err)})",
                 f"re-run `{rerun_text(producer_of(path.name), self.path)}`",
             ) from err
 
@@ -500,7 +500,7 @@ class Run:
             except (pl.exceptions.PolarsError, OSError) as err:
                 raise RunFileError(
                     f"{path}",
-                    f"does not decode: damaged ({_first_line(err)})",
+                    f"does not decode: damaged ({first_line(err)})",
                     f"re-run `{rerun_text(producer_of(path.name), self.path)}`",
                 ) from err
             rows.append(
@@ -553,7 +553,7 @@ class Run:
         except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
             raise RunFileError(
                 str(path),
-                f"is not valid JSON, truncated or edited ({_first_line(err)})",
+                f"is not valid JSON, truncated or edited ({first_line(err)})",
                 "restore it from a copy, or re-ingest into the run (aa-viz ingest --out RUN) to "
                 "start it over",
             ) from err
@@ -873,7 +873,8 @@ def _mtime_ns(path: Path) -> int:
         return 0
 
 
-def _first_line(err: BaseException) -> str:
+def first_line(err: BaseException) -> str:
+    """The first line of an error's message (at most 200 characters), or its type's name."""
     text = str(err).strip().splitlines()
     return text[0][:200] if text else type(err).__name__
 

@@ -60,9 +60,11 @@ def leader_features(batch: TraceBatch, k: int | slice) -> dict[str, torch.Tensor
 
 def predict(model: torch.nn.Module, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
     """The acceleration [m/s^2] that predictor `model` gives for the FEATURES entries of `inputs`
-    (tensors of one shape [...]; result [...]), without gradients."""
+    (tensors that broadcast to one shape [...], e.g. a population's [P, N] state beside the
+    leader's [N]; result [...]), without gradients. The model sees them as rows [M, 8]."""
+    x = torch.stack(torch.broadcast_tensors(*(inputs[f] for f in FEATURES)), dim=-1)
     with torch.no_grad():
-        return model(torch.stack([inputs[f] for f in FEATURES], dim=-1))
+        return model(x.reshape(-1, len(FEATURES))).reshape(x.shape[:-1])
 
 
 def drive(

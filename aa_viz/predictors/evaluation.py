@@ -10,7 +10,7 @@ from tqdm import tqdm
 from aa_viz import paper
 from aa_viz.config import STYLES
 from aa_viz.data.batches import TraceBatch
-from aa_viz.driving.drive import FEATURES
+from aa_viz.driving.drive import DEFAULT_ENV, FEATURES
 from aa_viz.driving.rollout import human_rollout, simulate
 from aa_viz.errors import RunError
 from aa_viz.predictors.controllers import dnn_controller, gipps_controller, idm_controller
@@ -25,9 +25,6 @@ from aa_viz.predictors.style_predictors import (
     style_batch,
 )
 from aa_viz.runs import Run
-
-DEFAULT_DT = 0.08
-"""[s] the analysis step the closed-loop rollouts use (simulate's default, Sec. IV-A)."""
 
 ERROR_THRESHOLD = 0.21
 """[m/s^2] the paper's DNN error is below this for 80 % of the rows (Sec. IV-C)."""
@@ -123,7 +120,7 @@ def closed_loop(batch: TraceBatch, style: str, preds: StylePredictors) -> pl.Dat
         "idm_mae": idm_controller(preds.idm_mae),
         "gipps": gipps_controller(preds.gipps),
         "dnn": dnn_controller(preds.dnn),
-        "shielded_dnn": shield_controller(preds.dnn, preds.shield, DEFAULT_DT),
+        "shielded_dnn": shield_controller(preds.dnn, preds.shield, DEFAULT_ENV.dt),
     }
     frames = [human_rollout(batch, style, predictor=preds.dnn)]
     frames += [

@@ -25,8 +25,9 @@ import torch
 
 from aa_viz.config import EnvConfig
 from aa_viz.data.batches import TraceBatch
-from aa_viz.driving.drive import FEATURES, Controller, drive, leader_features, predict
+from aa_viz.driving.drive import Controller, drive, leader_features, predict
 from aa_viz.errors import ModelFileError
+from aa_viz.predictors.controllers import dnn_controller
 from aa_viz.predictors.model_files import read_model_json
 from data_adapters.io import write_text_atomic
 
@@ -75,12 +76,8 @@ def shielded_controller(
 ) -> Controller:
     """The regressor's acceleration, lowered to the shield's bound wherever it is above it."""
 
-    def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
-        flat = {name: s[name].expand_as(s["ego_v"]).reshape(-1) for name in FEATURES}
-        a_dnn = predict(regressor.eval(), flat).to(s["ego_v"].dtype).reshape(s["ego_v"].shape)
-        return torch.minimum(a_dnn, shield_bound(s, omega, decay, dt))
-
-    return act
+    dnn = dnn_controller(regressor)
+    return lambda s: torch.minimum(dnn(s), shield_bound(s, omega, decay, dt))
 
 
 def shield_controller(regressor: torch.nn.Module, p: ShieldParams, dt: float) -> Controller:

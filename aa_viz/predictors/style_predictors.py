@@ -142,7 +142,7 @@ def train_regressors(
         model.meta["profile"] = profile
         model.save(model_path(run, "dnn", style, ".json"))
         run.write_table(f"regressor_history_{style}", history)
-        fitted_shield(run, style, model, tags, trace_styles, splits, refit=True)
+        fit_style_shield(run, style, model, tags, trace_styles, splits)
         out[style] = (model, history)
     run.record_step(
         "train-regressors",
@@ -192,25 +192,26 @@ def load_predictors(run: Run, style: str) -> StylePredictors:
             )
         fitted[kind] = load_calibration(path).params
     dnn = Regressor.load(dnn_json)
-    tags, trace_styles = run.read("tags", "aa-viz evaluate"), run.read("trace_styles")
-    shield = fitted_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
+    shield_json = model_path(run, "shield", style, ".json")
+    if shield_json.is_file():
+        shield = load_shield(shield_json)
+    else:  # a run from before the shield: fit it on the training traces now
+        tags, trace_styles = run.read("tags", "aa-viz evaluate"), run.read("trace_styles")
+        shield = fit_style_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
     return StylePredictors(dnn, IDM_PRESETS[style], fitted["idm"], fitted["gipps"], shield)
 
 
-def fitted_shield(
+def fit_style_shield(
     run: Run,
     style: str,
     dnn: Regressor,
     tags: pl.DataFrame,
     trace_styles: pl.DataFrame,
     splits: pl.DataFrame,
-    refit: bool = False,
 ) -> ShieldParams:
-    """The style's shield parameters from `models/shield_<style>.json`, fitted on the style's
-    training traces (aa_viz.predictors.shield.fit_shield) and saved when missing or `refit`."""
+    """The style's shield parameters fitted on its training traces
+    (aa_viz.predictors.shield.fit_shield), saved to `models/shield_<style>.json`."""
     path = model_path(run, "shield", style, ".json")
-    if path.is_file() and not refit:
-        return load_shield(path)
     train = style_batch(tags, trace_styles, splits, style, "train")
     if train is None:
         raise RunError(

@@ -11,7 +11,7 @@ import numpy as np
 import polars as pl
 
 from aa_viz.errors import RunError, RunFileError
-from aa_viz.runs import Run, stale_summary, step_attribution
+from aa_viz.runs import Run, first_line, stale_summary, step_attribution
 from aa_viz.styles.classify import TAG_FLAGS
 from aa_viz.styles.statistics import StyleStats, filter_tags, style_statistics
 
@@ -149,7 +149,7 @@ def load_view(path: str | Path) -> pl.DataFrame:
     except (pl.exceptions.PolarsError, OSError) as err:
         raise RunFileError(
             f"{run.table_path('tags')} or trace_styles.parquet",
-            f"does not decode: damaged ({str(err).strip().splitlines()[0][:200]})",
+            f"does not decode: damaged ({first_line(err)})",
             f"re-run `aa-viz classify {run.path}`",
         ) from err
 
