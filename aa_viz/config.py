@@ -572,6 +572,12 @@ class EnvConfig:
     "eq7_lead_lags" adds the leader's acceleration and speed at t - dt and t - 2 dt, the
     regressor's own lag inputs (Table I), so the actor sees what the model it imitates sees. Not
     in the paper; docs/sections/agents.md has the ablation."""
+    action_space: Literal["acceleration", "delta"] = "acceleration"
+    """what the actor outputs: "acceleration", the acceleration itself in [a_min, a_max] (Sec.
+    III-C), limited to the previous one +- the curriculum's change limit; "delta", the change
+    Delta a in [-max_delta_a, max_delta_a] added to the previous acceleration, so that every
+    action it can take is one the step executes (the curriculum's limit never binds). Not in the
+    paper; docs/sections/agents.md has the ablation."""
 
     def __post_init__(self) -> None:
         check_types(self)

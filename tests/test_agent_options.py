@@ -1,6 +1,6 @@
 """The agent options the ablation varies: what the replay buffer stores, how the best model is
-chosen, a fixed temperature, and the state with the leader's lags. Each against hand-computed
-values or the invariant it promises."""
+chosen, a fixed temperature, the state with the leader's lags and the actor acting in Delta a.
+Each against hand-computed values or the invariant it promises."""
 
 from __future__ import annotations
 
@@ -12,9 +12,23 @@ from agent_data import HeadwaySeeker, following
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.agent_files import check_best
-from aa_viz.control.env import LEAD_LAGS, OBS_NAMES, BatchedCarFollowingEnv, obs_names
+from aa_viz.control.env import (
+    LEAD_LAGS,
+    OBS_NAMES,
+    BatchedCarFollowingEnv,
+    action_bound,
+    actor_action,
+    commanded_acceleration,
+    obs_names,
+)
 from aa_viz.control.sac import SACLagrangian
-from aa_viz.control.trainer import Trainer, mean_rmse, selection_score, train_agent
+from aa_viz.control.trainer import (
+    Trainer,
+    mean_rmse,
+    recovered_steps,
+    selection_score,
+    train_agent,
+)
 from aa_viz.data.batches import batch_traces
 
 SMALL_SAC = SACConfig(actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=0)
@@ -49,6 +63,13 @@ def test_mean_rmse_over_the_traces_that_have_steps_in_the_mask():
     # trace 0: sqrt((4 + 9) / 2); trace 1: sqrt(4); trace 2 has no step and is left out
     assert mean_rmse(err, where) == pytest.approx((math.sqrt(6.5) + 2.0) / 2)
     assert math.isnan(mean_rmse(err, torch.zeros_like(where)))
+
+
+def test_the_recovered_steps_start_at_omega_and_end_with_the_trace():
+    mask = torch.tensor([[True, True, True, False, False], [True, True, True, True, True]])
+    headway = torch.tensor([[0.8, 1.2, 0.9, 0.0, 0.0], [1.0, 0.5, 2.0, 0.7, 1.1]])
+    expected = torch.tensor([[False, True, True, False, False], [True] * 5])
+    assert torch.equal(recovered_steps(mask, headway, 1.0), expected)
 
 
 def test_selection_by_rmse_prefers_the_closest_safe_model():
@@ -154,3 +175,62 @@ def test_a_lag_state_agent_trains_saves_and_loads_with_ten_inputs(tmp_path):
     assert tree["env"]["agent_state"] == "eq7_lead_lags"
     agent, _ = load_best(tmp_path / "best", "cpu")
     assert agent.actor.trunk[0].in_features == 10
+
+
+def test_a_delta_action_is_added_to_the_previous_acceleration():
+    prev, delta = torch.tensor([0.5, -1.0, 3.9]), torch.tensor([0.2, -0.24, 0.1])
+    cfg = EnvConfig(action_space="delta")
+    assert commanded_acceleration(delta, prev, cfg).tolist() == pytest.approx([0.7, -1.24, 4.0])
+    assert actor_action(torch.tensor([0.7, -1.24, 4.0]), prev, cfg).tolist() == pytest.approx(
+        delta.tolist()
+    )
+    assert torch.equal(commanded_acceleration(delta, prev, EnvConfig()), delta)
+    assert action_bound(cfg) == 0.24 and action_bound(EnvConfig()) == 4.0
+
+
+@pytest.mark.parametrize("stored", ["proposed", "executed"])
+def test_a_delta_agent_changes_its_acceleration_within_the_limit_from_the_first_episode(
+    tmp_path, stored
+):
+    # the curriculum leaves the change free for 100 episodes; a delta actor cannot ask for more
+    env = EnvConfig(action_space="delta")
+    t = trainer(tmp_path, SACConfig(random_episodes=100, stored_action=stored), env)
+    for _ in range(5):
+        prev = t.env.prev_a.clone()
+        size = t.buffer.size
+        t.collect_and_update()
+        change = t.env.prev_a - prev
+        assert bool((change.abs() <= env.max_delta_a + 1e-9).all())
+        stored_action = t.buffer.data["action"][size : size + 4].double()
+        assert bool((stored_action.abs() <= env.max_delta_a + 1e-6).all())
+        if stored == "executed":
+            torch.testing.assert_close(stored_action, change.float().double())
+
+
+def test_a_delta_agent_trains_saves_and_drives_within_the_limit(tmp_path):
+    from aa_viz.control.agent_evaluation import agent_controller, load_best
+
+    traces = batch_traces(following(n_traces=3, steps=40))
+    env = EnvConfig(action_space="delta")
+    train_agent(
+        traces,
+        traces,
+        HeadwaySeeker(),
+        tmp_path,
+        dataclasses_replace(SMALL_SAC, random_episodes=2),
+        env,
+        AgentTrainingConfig(episodes=8, n_envs=4, eval_every=4, checkpoint_every=1000),
+        progress=False,
+    )
+    agent, _ = load_best(tmp_path / "best", "cpu")
+    assert agent.a_bound == env.max_delta_a
+    prev = torch.tensor([-2.0, 0.0, 1.5], dtype=torch.float64)
+    state = {
+        "lead_a": torch.zeros(3, dtype=torch.float64),
+        "headway": torch.tensor([0.6, 1.5, 4.0], dtype=torch.float64),
+        "ego_v": torch.tensor([10.0, 20.0, 30.0], dtype=torch.float64),
+        "rel_v": torch.tensor([-2.0, 0.0, 1.0], dtype=torch.float64),
+        "prev_action": prev,
+    }
+    accel = agent_controller(agent, env)(state)
+    assert bool(((accel - prev).abs() <= env.max_delta_a + 1e-6).all())

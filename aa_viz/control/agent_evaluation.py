@@ -27,7 +27,7 @@ from aa_viz.control.adaptive import (
 from aa_viz.control.agent_files import load_best_state
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.device import resolve_device
-from aa_viz.control.env import agent_reward_config, agent_state
+from aa_viz.control.env import agent_reward_config, agent_state, commanded_acceleration
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.style_data import load_regressor, style_batches
 from aa_viz.control.trainer import BEST
@@ -105,12 +105,13 @@ def load_best(path: Path, device: str = "auto") -> tuple[SACLagrangian, float] |
 def agent_controller(agent: SACLagrangian, env: EnvConfig) -> Controller:
     """The agent's greedy policy as a closed-loop controller: its state (aa_viz.control.env.
     agent_state, as in training) from the rollout's, psi at its own threshold omega + cost_margin.
-    The action-change limit is the step's (drive with delta_limit=env.max_delta_a)."""
+    The action-change limit is the step's (drive with delta_limit=env.max_delta_a); an agent
+    acting in Delta a (EnvConfig.action_space "delta") adds its action to the previous one."""
     reward_cfg = agent_reward_config(env)
 
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
         obs = agent_state(s, cost(s["headway"], reward_cfg), env)
-        return agent.act(obs, deterministic=True)
+        return commanded_acceleration(agent.act(obs, deterministic=True), s["prev_action"], env)
 
     return act
 

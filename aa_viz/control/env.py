@@ -62,6 +62,26 @@ def agent_state(s: dict[str, torch.Tensor], psi: torch.Tensor, cfg: EnvConfig) -
     return torch.stack(entries, dim=-1)
 
 
+def action_bound(cfg: EnvConfig) -> float:
+    """The actor's outputs lie in [-bound, bound]: a_max [m/s^2] for EnvConfig.action_space
+    "acceleration" (a_min = -a_max), max_delta_a [m/s^2 per step] for "delta"."""
+    return cfg.max_delta_a if cfg.action_space == "delta" else cfg.a_max
+
+
+def commanded_acceleration(
+    action: torch.Tensor, prev_a: torch.Tensor, cfg: EnvConfig
+) -> torch.Tensor:
+    """The acceleration [m/s^2] an actor's `action` asks for, given the previous acceleration
+    `prev_a`: the action itself ("acceleration") or prev_a + action ("delta")."""
+    return prev_a + action if cfg.action_space == "delta" else action
+
+
+def actor_action(accel: torch.Tensor, prev_a: torch.Tensor, cfg: EnvConfig) -> torch.Tensor:
+    """The actor's action that asks for the acceleration `accel` [m/s^2] after `prev_a`: the
+    inverse of commanded_acceleration (what the buffer stores of an executed action)."""
+    return accel - prev_a if cfg.action_space == "delta" else accel
+
+
 def agent_reward_config(cfg: EnvConfig) -> RewardConfig:
     """The reward and cost parameters an agent trains and acts with: the cost threshold
     omega + cost_margin."""

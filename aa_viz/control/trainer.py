@@ -20,7 +20,14 @@ from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.buffer import ReplayBuffer
 from aa_viz.control.checkpoint import load_state, save_state
 from aa_viz.control.device import resolve_device
-from aa_viz.control.env import BatchedCarFollowingEnv, delta_a_limit, obs_names, run_episodes
+from aa_viz.control.env import (
+    BatchedCarFollowingEnv,
+    actor_action,
+    commanded_acceleration,
+    delta_a_limit,
+    obs_names,
+    run_episodes,
+)
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.data.batches import TraceBatch
 from aa_viz.errors import ModelFileError, OptionError
@@ -66,10 +73,14 @@ def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[s
     """Greedy episodes on every trace of `env` (one slot each) with the paper's action-change
     limit."""
     env.limit = env.cfg.max_delta_a
-    out = run_episodes(env, lambda obs: agent.act(obs, deterministic=True), torch.arange(env.n))
+
+    def policy(obs: torch.Tensor) -> torch.Tensor:
+        return commanded_acceleration(agent.act(obs, deterministic=True), env.prev_a, env.cfg)
+
+    out = run_episodes(env, policy, torch.arange(env.n))
     mask = out["mask"]
     error = (out["accel"] - out["a_pred"]).pow(2)
-    reached = (mask & (out["headway"] >= env.cfg.omega)).cummax(dim=1).values
+    reached = recovered_steps(mask, out["headway"], env.cfg.omega)
     return {
         "return": float(out["reward"].sum(dim=1).mean()),
         "violation_rate": float(out["violation"].sum() / mask.sum()),
@@ -78,6 +89,12 @@ def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[s
         "rmse_to_regressor_after": mean_rmse(error, reached),
         "avoidable_violations": int(out["avoidable_violation"].sum()),
     }
+
+
+def recovered_steps(mask: torch.Tensor, headway: torch.Tensor, omega: float) -> torch.Tensor:
+    """The valid steps (`mask`, traces as rows) from the first one whose headway reaches `omega`
+    on: the steps the after-recovery metrics count."""
+    return (mask & (headway >= omega)).cummax(dim=1).values & mask
 
 
 def mean_rmse(squared_error: torch.Tensor, where: torch.Tensor) -> float:
@@ -163,13 +180,14 @@ class Trainer:
         if learning:
             action = self.agent.act(self.obs)
         else:
-            action = self.env_cfg.a_min + (self.env_cfg.a_max - self.env_cfg.a_min) * torch.rand(
-                env.n, dtype=torch.float64, device=self.device
-            )
-        res = env.step(action)
+            bound = self.agent.a_bound
+            action = -bound + 2 * bound * torch.rand(env.n, dtype=torch.float64, device=self.device)
+        prev_a = env.prev_a
+        res = env.step(commanded_acceleration(action, prev_a, self.env_cfg))
+        executed = actor_action(res.info["accel"], prev_a, self.env_cfg)
         self.buffer.add(
             obs=self.obs,
-            action=res.info["accel"] if cfg.stored_action == "executed" else action,
+            action=executed if cfg.stored_action == "executed" else action,
             reward=res.reward,
             cost=res.cost,
             next_obs=res.obs,

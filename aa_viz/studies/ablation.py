@@ -29,6 +29,7 @@ BASE = (
     ("selection", "return"),
     ("stored_action", "proposed"),
     ("agent_state", "eq7"),
+    ("action_space", "acceleration"),
 )
 """The settings the ablation varies, as the quick profile had them before it: every study passes
 them, so that `base` stays what it was whatever the profile's defaults are now."""
@@ -71,6 +72,11 @@ FACTORS = (
         "stored_action-executed",
         "the replay buffer stores the executed action, not the proposed one",
         (("stored_action", "executed"),),
+    ),
+    Factor(
+        "action_space-delta",
+        "the actor outputs the change of acceleration in +-0.24 m/s^2, not the acceleration",
+        (("action_space", "delta"),),
     ),
     Factor(
         "agent_state-eq7_lead_lags",
