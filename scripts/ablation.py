@@ -2,11 +2,14 @@
 
     python scripts/ablation.py run runs/demo                 # quick length, every factor
     python scripts/ablation.py run runs/demo --length quick3x --factors base,selection-rmse
-    python scripts/ablation.py render runs/demo              # docs/results/ablation.{json,md}
+    python scripts/ablation.py record runs/demo              # records of studies run elsewhere
+    python scripts/ablation.py render                        # docs/results/ablation.{json,md}
     python scripts/render_results.py                         # the docs' block from the JSON
 
-`run` trains each factor's study with `aa-viz study` (resumable: run it again to continue);
-`render` reads the studies' study.parquet files and the run's eval_controllers.parquet."""
+`run` trains each factor's study with `aa-viz study` (resumable: run it again to continue) and
+writes its record, docs/results/ablation/<study>.json (its per-seed rows); `record` writes the
+records of the studies finished in a run; `render` reads the records and the demo's
+docs/results/demo.json (the shielded DNN's figures, the bar)."""
 
 from __future__ import annotations
 
@@ -18,36 +21,60 @@ import sys
 from pathlib import Path
 
 from aa_viz.studies.ablation import (
-    FACTORS,
     LENGTHS,
-    SEEDS,
+    STUDIES,
     ablation_tables,
     markdown,
     study_arguments,
+    study_record,
 )
 from data_adapters.io import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "results"
+RECORDS = OUT / "ablation"
+
+
+def chosen(names: str | None) -> list:
+    picked = names.split(",") if names else [f.name for f in STUDIES]
+    unknown = sorted(set(picked) - {f.name for f in STUDIES})
+    if unknown:
+        sys.exit(f"--factors: unknown {unknown}; use some of {[f.name for f in STUDIES]}")
+    return [f for f in STUDIES if f.name in picked]
+
+
+def write_record(run: Path, length: str, factor) -> None:
+    doc = study_record(run, length, factor)
+    if doc is None:
+        return
+    RECORDS.mkdir(parents=True, exist_ok=True)
+    path = RECORDS / f"{doc['study']}.json"
+    write_text_atomic(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    print(f"wrote {path.relative_to(ROOT)} ({len(doc['per_seed'])} seed rows)", flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
-    names = args.factors.split(",") if args.factors else [f.name for f in FACTORS]
-    unknown = sorted(set(names) - {f.name for f in FACTORS})
-    if unknown:
-        sys.exit(f"--factors: unknown {unknown}; use some of {[f.name for f in FACTORS]}")
     aa_viz = shutil.which("aa-viz") or str(Path(sys.executable).with_name("aa-viz"))
-    for factor in (f for f in FACTORS if f.name in names):
+    for factor in chosen(args.factors):
         command = [aa_viz, *study_arguments(args.run, args.length, factor, args.seeds)]
         print(" ".join(command), flush=True)
         done = subprocess.run(command, check=False)
         if done.returncode:
             return done.returncode
+        write_record(args.run, args.length, factor)
+    return 0
+
+
+def record(args: argparse.Namespace) -> int:
+    for length in LENGTHS:
+        for factor in chosen(args.factors):
+            write_record(args.run, length, factor)
     return 0
 
 
 def render(args: argparse.Namespace) -> int:
-    doc = ablation_tables(args.run)
+    results = json.loads((OUT / "demo.json").read_text())
+    doc = ablation_tables(RECORDS, results)
     OUT.mkdir(parents=True, exist_ok=True)
     write_text_atomic(OUT / "ablation.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
     write_text_atomic(OUT / "ablation.md", markdown(doc))
@@ -62,11 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("run", type=Path)
     train.add_argument("--length", choices=list(LENGTHS), default="quick")
     train.add_argument("--factors", help="comma-separated factor names (default: all)")
-    train.add_argument("--seeds", type=int, default=SEEDS)
-    table = sub.add_parser("render", help="write docs/results/ablation.json and .md")
-    table.add_argument("run", type=Path)
+    train.add_argument("--seeds", type=int, help="seeds per study (default: the study's own)")
+    records = sub.add_parser("record", help="write the records of the studies finished in RUN")
+    records.add_argument("run", type=Path)
+    records.add_argument("--factors", help="comma-separated factor names (default: all)")
+    sub.add_parser("render", help="write docs/results/ablation.json and .md from the records")
     args = parser.parse_args(argv)
-    return run(args) if args.command == "run" else render(args)
+    return {"run": run, "record": record, "render": render}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -91,7 +91,9 @@ def render(doc: dict, benchmarks: list[dict] | None = None) -> dict[Path, str]:
     out[adaptive] = replace_block(text, "windows", window_choice_table(windows))
     agents = ROOT / "docs" / "sections" / "agents.md"
     ablation = json.loads(ABLATION_JSON.read_text())
-    out[agents] = replace_block(out[agents], "ablation", ablation_markdown(ablation))
+    text = replace_block(out[agents], "ablation", ablation_markdown(ablation))
+    chosen = {"targets": ablation.get("targets", [])}
+    out[agents] = replace_block(text, "ablation_targets", targets_table(chosen))
     return out
 
 

@@ -14,11 +14,14 @@ import pytest
 from aa_viz.control.agent_evaluation import EVAL_COLUMNS
 from aa_viz.studies.ablation import (
     BASE,
+    CHOSEN,
     FACTORS,
     ablation_tables,
     markdown,
     study_arguments,
     study_name,
+    study_record,
+    study_targets,
 )
 from aa_viz.studies.tables import STUDY
 
@@ -84,15 +87,30 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         {("normal", 0): [0.1, 0.3], ("normal", 1): [0.2, 0.2], ("normal", 2): [0.4, 0.6]},
     )
     write_study(tmp_path, study_name("quick", step), {("normal", 0): [0.5]})
-    pl.DataFrame(
-        {
-            "controller": ["shielded_dnn"] * 2 + ["dnn"],
-            "style": ["normal"] * 3,
-            "rmse_to_regressor_after": [0.1, 0.2, 9.0],
-            "avoidable_violations": [0, 0, 5],
-        }
-    ).write_parquet(tmp_path / "eval_controllers.parquet")
-    doc = ablation_tables(tmp_path)
+    records = tmp_path / "records"
+    records.mkdir()
+    for factor in (base, step, FACTORS[2]):
+        record = study_record(tmp_path, "quick", factor)
+        if record is not None:  # FACTORS[2] was not run
+            (records / f"{record['study']}.json").write_text(json.dumps(record))
+    assert study_record(tmp_path, "quick", FACTORS[2]) is None
+    demo = {
+        "controllers": [
+            {
+                "controller": "shielded_dnn",
+                "style": "normal",
+                "rmse_to_regressor_after": 0.15,
+                "avoidable_violations": 0.0,
+            },
+            {
+                "controller": "dnn",
+                "style": "normal",
+                "rmse_to_regressor_after": 9.0,
+                "avoidable_violations": 5.0,
+            },
+        ]
+    }
+    doc = ablation_tables(records, demo)
     rows = {(r["factor"], r["style"]): r for r in doc["summary"]}
     normal = rows[("base", "normal")]
     # seed means 0.2, 0.2, 0.5: mean 0.3, sd 0.17321, t(0.975, 2) = 4.3027
@@ -106,7 +124,7 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         {
             "style": "normal",
             "shield_rmse_after": pytest.approx(0.15),
-            "shield_avoidable_violations": 0,
+            "shield_avoidable_violations": 0.0,
         }
     ]
     assert study_name("quick", FACTORS[2]) in doc["missing"]
@@ -124,3 +142,70 @@ def test_the_committed_ablation_markdown_is_rendered_from_its_json():
     doc = json.loads(path.read_text())
     assert (ROOT / "docs" / "results" / "ablation.md").read_text() == markdown(doc)
     assert all(not math.isnan(r["rmse_to_regressor_after"]) for r in doc["summary"])
+
+
+def test_the_committed_ablation_json_is_rendered_from_the_committed_records():
+    results = ROOT / "docs" / "results"
+    demo = json.loads((results / "demo.json").read_text())
+    rendered = json.loads(json.dumps(ablation_tables(results / "ablation", demo)))
+    assert rendered == json.loads((results / "ablation.json").read_text())
+    for path in sorted((results / "ablation").glob("*.json")):
+        record = json.loads(path.read_text())
+        assert path.stem == record["study"] and record["per_seed"], path
+
+
+def test_the_chosen_study_trains_five_seeds_of_the_profiles_defaults():
+    from aa_viz.config import AGENT_PROFILES
+
+    args = study_arguments(Path("r"), "quick", CHOSEN)
+    given = dict(a[2:].split("=", 1) for a in args if "=" in a)
+    assert given["seeds"] == "5"
+    # BASE with the chosen changes is the quick profile now, setting by setting
+    profile = AGENT_PROFILES["quick"]
+    for key, value in (dict(BASE) | dict(CHOSEN.options)).items():
+        now = next(getattr(c, key) for c in profile if hasattr(c, key))
+        if isinstance(now, bool):
+            assert str(now).lower() == value, key
+        elif isinstance(now, float | int):
+            assert now == float(value), key
+        else:
+            assert now == value, key
+
+
+def test_the_targets_read_the_chosen_study_against_the_shield():
+    summary = [
+        {
+            "length": "quick",
+            "factor": "chosen",
+            "controller": "cdrl",
+            "style": style,
+            "rmse_to_regressor_after": rmse,
+            "avoidable_violations_worst_seed": worst,
+            "final_lambda": lam,
+            "lagrange": 0.5,
+        }
+        for style, rmse, worst, lam in (
+            ("aggressive", 0.2, 0, 0.3),
+            ("normal", 0.2, 1, 0.01),
+            ("conservative", 0.05, 0, 0.2),
+        )
+    ]
+    shield = [
+        {"style": "aggressive", "shield_rmse_after": 0.25},
+        {"style": "normal", "shield_rmse_after": 0.1},
+        {"style": "conservative", "shield_rmse_after": 0.0},
+    ]
+    doc = {"summary": summary, "shield": shield}
+    met = {(t["style"], t["target"]): t["met"] for t in study_targets(doc, "quick", "chosen")}
+    assert met == {
+        ("aggressive", "no avoidable violation in any seed"): True,
+        ("aggressive", "RMSE after recovery <= shielded DNN's"): True,
+        ("aggressive", "final lambda > 0.1"): True,
+        ("normal", "no avoidable violation in any seed"): False,
+        ("normal", "RMSE after recovery <= shielded DNN's"): False,
+        ("normal", "final lambda < 0.05"): True,
+        ("conservative", "no avoidable violation in any seed"): True,
+        ("conservative", "RMSE after recovery <= shielded DNN's"): False,
+        ("conservative", "final lambda < 0.05"): False,
+    }
+    assert study_targets(doc, "quick3x", "chosen") == []

@@ -396,7 +396,17 @@ def summary(
     per-seed figure (`figures`, PER_SEED), the 95 % interval half-width (`*_ci`) of `intervals`,
     the worst seed's avoidable violations, and the paper's RMSE to the regressor (Fig. inference)
     beside ours."""
-    seeds = per_seed(table, keys, figures)
+    return seed_summary(per_seed(table, keys, figures), keys, tuple(figures), intervals)
+
+
+def seed_summary(
+    seeds: pl.DataFrame,
+    keys: tuple[str, ...] = (),
+    figures: tuple[str, ...] = tuple(PER_SEED),
+    intervals: tuple[str, ...] = SUMMARY_METRICS,
+) -> pl.DataFrame:
+    """`summary` from the per-seed rows `seeds` (per_seed's, with its `traces` and `figures`
+    columns)."""
     group = ("controller", "style", *keys)
     out = (
         seeds.group_by(group)
@@ -440,6 +450,10 @@ LAMBDA_TARGETS = {"aggressive": (">", 0.1), "normal": ("<", 0.05), "conservative
 aggressive traces, near 0 for normal and conservative ones."""
 
 
+LAMBDA_LABELS = {"lagrange": "selected model's lambda", "final_lambda": "final lambda"}
+"""How a target names the lambda it reads: the selected model's, or the one at training's end."""
+
+
 def targets(table: pl.DataFrame) -> pl.DataFrame:
     """Per style, whether C-DRL meets each target over its seeds: no avoidable violation in any
     seed; after-recovery RMSE to the regressor no worse than the shielded DNN's (means over
@@ -451,7 +465,15 @@ def targets(table: pl.DataFrame) -> pl.DataFrame:
         .group_by("style")
         .agg(pl.col("n_violations").sum())
     )
-    ego_violations = dict(ego.iter_rows())
+    return targets_of(rows, dict(ego.iter_rows()))
+
+
+def targets_of(
+    rows: dict[tuple[str, str], dict], ego_violations: dict[str, int], lambda_key: str = "lagrange"
+) -> pl.DataFrame:
+    """`targets` from summary rows per (controller, style) and Ego_DRL's violation steps per
+    style; `lambda_key` names the lambda the target reads (the selected model's, "lagrange", or
+    a study's lambda at the end of training, "final_lambda")."""
     out = []
     for style in STYLES:
         cdrl, shield = rows.get(("cdrl", style)), rows.get(("shielded_dnn", style))
@@ -479,11 +501,11 @@ def targets(table: pl.DataFrame) -> pl.DataFrame:
                 ok,
             )
         )
-        lam = None if cdrl is None else cdrl["lagrange"]
+        lam = None if cdrl is None else cdrl[lambda_key]
         out.append(
             (
                 style,
-                f"lambda {sign} {bound}",
+                f"{LAMBDA_LABELS[lambda_key]} {sign} {bound}",
                 lam,
                 None if lam is None else (lam > bound if sign == ">" else lam < bound),
             )

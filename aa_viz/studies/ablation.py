@@ -1,13 +1,16 @@
 """The ablation of the C-DRL agents' training: one study per factor, each changing one setting of
-the quick profile (and a study of the chosen combination), at quick length and 3x quick length,
-C-DRL of every style and 3 seeds; and its table, from the studies' study.parquet files, beside the
-shielded regressor's figures on the same test traces (the bar C-DRL must clear).
+the quick profile as it was, and a study of the chosen combination (5 seeds, the targets), at
+quick length and 3x quick length, C-DRL of every style, 3 seeds; and its table, from the studies'
+per-seed rows, beside the shielded regressor's figures on the same test traces (the bar C-DRL
+must clear).
 
-`scripts/ablation.py run RUN` trains the studies (`aa-viz study`), `scripts/ablation.py render RUN`
-writes docs/results/ablation.json and docs/results/ablation.md from what they wrote."""
+`scripts/ablation.py run RUN` trains the studies (`aa-viz study`) and commits each one's per-seed
+rows as a record (docs/results/ablation/<study>.json); `scripts/ablation.py render` writes
+docs/results/ablation.json and docs/results/ablation.md from the records."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,8 +18,8 @@ from typing import Any
 import polars as pl
 
 from aa_viz.config import AGENT_PROFILES, STYLES
-from aa_viz.control.agent_evaluation import per_seed
-from aa_viz.studies.tables import STUDY, STUDY_FIGURES, study_summary
+from aa_viz.control.agent_evaluation import per_seed, seed_summary, targets_of
+from aa_viz.studies.tables import STUDY, STUDY_FIGURES, STUDY_INTERVALS
 
 FORMAT = "aa-viz ablation 1"
 
@@ -38,11 +41,13 @@ them, so that `base` stays what it was whatever the profile's defaults are now."
 @dataclass(frozen=True)
 class Factor:
     """One study of the ablation: `name` (its folder's suffix), what it changes from BASE
-    (`options`: aa-viz study options without the dashes, value as text) and a label."""
+    (`options`: aa-viz study options without the dashes, value as text), a label and how many
+    seeds it trains."""
 
     name: str
     label: str
     options: tuple[tuple[str, str], ...] = ()
+    seeds: int = 3
 
     def arguments(self) -> list[str]:
         """The factor's `aa-viz study` options: BASE with its changes."""
@@ -86,19 +91,32 @@ FACTORS = (
 )
 """One factor at a time from the quick profile as it was before the ablation (`base`)."""
 
+CHOSEN = Factor(
+    "chosen",
+    "the quick profile's defaults now: best model by after-recovery RMSE (5 seeds)",
+    (("selection", "rmse"),),
+    seeds=5,
+)
+"""The combination the profiles now use (what the factors showed), with the 5 seeds on which the
+targets are judged (`study_targets`)."""
+
+STUDIES = (*FACTORS, CHOSEN)
+"""Every study of the ablation, in the table's order."""
+
 LENGTHS = {"quick": 1, "quick3x": 3}
 """Training length: the quick profile's episodes times this."""
 SEEDS = 3
-"""Seeds per study."""
+"""Seeds per factor's study."""
 
 
 def study_name(length: str, factor: Factor) -> str:
     return f"ablation-{length}-{factor.name}"
 
 
-def study_arguments(run: Path, length: str, factor: Factor, seeds: int = SEEDS) -> list[str]:
+def study_arguments(run: Path, length: str, factor: Factor, seeds: int | None = None) -> list[str]:
     """The `aa-viz study` command line (after `aa-viz`) of one factor at one length: C-DRL only
-    (no Ego_DRL), every style, `seeds` seeds, resumable."""
+    (no Ego_DRL), every style, `seeds` seeds (default: the factor's), resumable."""
+    seeds = factor.seeds if seeds is None else seeds
     episodes = AGENT_PROFILES["quick"][2].episodes * LENGTHS[length]
     return [
         "study",
@@ -114,57 +132,101 @@ def study_arguments(run: Path, length: str, factor: Factor, seeds: int = SEEDS) 
     ]
 
 
-def collect(run: Path, factors: tuple[Factor, ...] = FACTORS) -> tuple[pl.DataFrame, list[str]]:
-    """Every finished cell's rows of the ablation's studies in `run` (study.parquet), with
-    `length` and `factor` columns; and the names of the studies not found."""
+RECORD_FORMAT = "aa-viz ablation study 1"
+
+
+def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | None:
+    """One study's record, from what `aa-viz study` wrote in `run` (study.parquet): its name,
+    length, factor, `aa-viz study` settings and per-seed rows (per controller, style and seed,
+    STUDY_FIGURES over the test traces); None when the study has no finished cell there.
+    `scripts/ablation.py` commits one per study, and the table is rendered from them."""
+    path = run / "studies" / study_name(length, factor) / STUDY
+    if not path.is_file():
+        return None
+    seeds = per_seed(pl.read_parquet(path), (), STUDY_FIGURES)
+    return {
+        "format": RECORD_FORMAT,
+        "study": study_name(length, factor),
+        "length": length,
+        "factor": factor.name,
+        "arguments": study_arguments(Path("RUN"), length, factor),
+        "per_seed": seeds.to_dicts(),
+    }
+
+
+def collect(records: Path, factors: tuple[Factor, ...] = STUDIES) -> tuple[pl.DataFrame, list[str]]:
+    """The per-seed rows of every study recorded in the folder `records` (<study>.json, as
+    study_record writes them), with `length` and `factor` columns; and the names of the studies
+    not recorded."""
     tables, missing = [], []
     for length in LENGTHS:
         for factor in factors:
-            path = run / "studies" / study_name(length, factor) / STUDY
+            path = records / f"{study_name(length, factor)}.json"
             if not path.is_file():
                 missing.append(study_name(length, factor))
                 continue
-            table = pl.read_parquet(path)
+            rows = pl.DataFrame(json.loads(path.read_text())["per_seed"])
             tables.append(
-                table.select(
+                rows.select(
+                    "controller",
+                    "style",
                     pl.lit(length).alias("length"),
                     pl.lit(factor.name).alias("factor"),
-                    *[c for c in table.columns if c not in ("settings", "nodes")],
-                ).with_columns(pl.lit(factor.name).alias("settings"))
+                    "seed",
+                    "traces",
+                    *STUDY_FIGURES,
+                )
             )
-    common = set.intersection(*(set(t.columns) for t in tables)) if tables else set()
     if not tables:
         return pl.DataFrame(), missing
-    ordered = [c for c in tables[0].columns if c in common]
-    return pl.concat([t.select(ordered) for t in tables], how="vertical"), missing
+    return pl.concat(tables, how="vertical_relaxed"), missing
 
 
-def shield_reference(run: Path) -> pl.DataFrame:
+def shield_reference(results: dict[str, Any]) -> list[dict[str, Any]]:
     """The shielded regressor's after-recovery RMSE to the regressor and avoidable violations
-    per style on the run's test traces (eval_controllers.parquet, written by `aa-viz evaluate`)."""
-    path = run / "eval_controllers.parquet"
-    if not path.is_file():
-        return pl.DataFrame(schema={"style": pl.String})
-    rows = pl.read_parquet(path).filter(pl.col("controller") == "shielded_dnn")
-    return rows.group_by("style").agg(
-        shield_rmse_after=pl.col("rmse_to_regressor_after").mean(),
-        shield_avoidable_violations=pl.col("avoidable_violations").sum(),
-    )
+    per style on the demo's test traces, from its results document (docs/results/demo.json,
+    aa_viz.sinks.results)."""
+    rows = [r for r in results.get("controllers", []) if r["controller"] == "shielded_dnn"]
+    return [
+        {
+            "style": r["style"],
+            "shield_rmse_after": r["rmse_to_regressor_after"],
+            "shield_avoidable_violations": r["avoidable_violations"],
+        }
+        for r in sorted(rows, key=lambda r: r["style"])
+    ]
 
 
-def ablation_tables(run: Path) -> dict[str, Any]:
+def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     """The ablation document: per-seed rows and the summary (mean and 95 % interval over seeds)
-    per length, factor and style, the shield's figures, and which studies are missing."""
-    table, missing = collect(run)
-    factors = [{"name": f.name, "label": f.label, "options": dict(f.options)} for f in FACTORS]
-    shield = shield_reference(run).sort("style").to_dicts()
+    per length, factor and style of the studies recorded in `records`, the shield's figures
+    from the demo's `results`, and which studies are missing."""
+    seeds, missing = collect(records)
+    factors = [{"name": f.name, "label": f.label, "options": dict(f.options)} for f in STUDIES]
     doc: dict[str, Any] = {"format": FORMAT, "factors": factors, "missing": missing}
-    doc["shield"] = shield
-    if table.is_empty():
-        return doc | {"per_seed": [], "summary": []}
-    seeds = per_seed(table, ("length", "factor"), STUDY_FIGURES)
-    summary = study_summary(table, ("length", "factor")).drop("settings")
-    return doc | {"per_seed": seeds.to_dicts(), "summary": summary.to_dicts()}
+    doc["shield"] = shield_reference(results)
+    if seeds.is_empty():
+        return doc | {"per_seed": [], "summary": [], "targets": []}
+    keys = ("length", "factor")
+    summary = seed_summary(seeds, keys, tuple(STUDY_FIGURES), STUDY_INTERVALS)
+    doc |= {"per_seed": seeds.to_dicts(), "summary": summary.to_dicts()}
+    return doc | {"targets": study_targets(doc, "quick", CHOSEN.name)}
+
+
+def study_targets(doc: dict[str, Any], length: str, factor: str) -> list[dict[str, Any]]:
+    """The issue's targets for C-DRL as one study of the ablation measured them (mean over its
+    seeds, the worst seed's avoidable violations, the final lambda), against the shielded DNN of
+    the demo: aa_viz.control.agent_evaluation.targets_of. Empty when the study is missing."""
+    rows = {
+        ("cdrl", r["style"]): r
+        for r in doc["summary"]
+        if (r["length"], r["factor"], r["controller"]) == (length, factor, "cdrl")
+    }
+    if not rows:
+        return []
+    for r in doc["shield"]:
+        rows[("shielded_dnn", r["style"])] = {"rmse_to_regressor_after": r["shield_rmse_after"]}
+    return targets_of(rows, {}, lambda_key="final_lambda").to_dicts()
 
 
 def markdown(doc: dict[str, Any]) -> str:
@@ -210,7 +272,7 @@ def _cell(r: dict[str, Any] | None) -> str:
 def _shield_cell(r: dict[str, Any] | None) -> str:
     if r is None:
         return "–"
-    return f"{_num(r['shield_rmse_after'])} · {r['shield_avoidable_violations']}"
+    return f"{_num(r['shield_rmse_after'])} · {_num(r['shield_avoidable_violations'], 0)}"
 
 
 def _num(value: float | None, digits: int = 3) -> str:
