@@ -76,6 +76,9 @@ def render(doc: dict, benchmarks: list[dict] | None = None) -> dict[Path, str]:
         out[path] = replace_block(text, "targets", targets_table(doc))
     readme = ROOT / "README.md"
     out[readme] = replace_block(out[readme], "benchmarks", summary_table(benchmarks))
+    ablation = json.loads(ABLATION_JSON.read_text())
+    chosen = targets_table({"targets": ablation.get("targets", [])})
+    out[readme] = replace_block(out[readme], "ablation_targets", chosen)
     text = replace_block(BENCHMARKS_DOC.read_text(), "benchmarks", summary_table(benchmarks))
     for bench in benchmarks:
         text = replace_block(text, f"bench-{bench['name']}", figures_table(bench))
@@ -90,10 +93,8 @@ def render(doc: dict, benchmarks: list[dict] | None = None) -> dict[Path, str]:
     windows = json.loads(WINDOWS_JSON.read_text())
     out[adaptive] = replace_block(text, "windows", window_choice_table(windows))
     agents = ROOT / "docs" / "sections" / "agents.md"
-    ablation = json.loads(ABLATION_JSON.read_text())
     text = replace_block(out[agents], "ablation", ablation_markdown(ablation))
-    chosen = {"targets": ablation.get("targets", [])}
-    out[agents] = replace_block(text, "ablation_targets", targets_table(chosen))
+    out[agents] = replace_block(text, "ablation_targets", chosen)
     return out
 
 

@@ -101,12 +101,14 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
                 "style": "normal",
                 "rmse_to_regressor_after": 0.15,
                 "avoidable_violations": 0.0,
+                "rms_jerk": 1.5,
             },
             {
                 "controller": "dnn",
                 "style": "normal",
                 "rmse_to_regressor_after": 9.0,
                 "avoidable_violations": 5.0,
+                "rms_jerk": 0.2,
             },
         ]
     }
@@ -125,14 +127,15 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
             "style": "normal",
             "shield_rmse_after": pytest.approx(0.15),
             "shield_avoidable_violations": 0.0,
+            "shield_rms_jerk": 1.5,
         }
     ]
     assert study_name("quick", FACTORS[2]) in doc["missing"]
     assert study_name("quick", base) not in doc["missing"]
     assert len(doc["per_seed"]) == 4
     text = markdown(doc)
-    assert "| | shielded DNN (the bar) | – | 0.150 · 0 | – |" in text
-    assert "0.300 ± 0.430 (n=3) · 0.3 · λ 0.10" in text
+    assert "| | shielded DNN (the bar) | – | 0.150 · 0 · jerk 1.50 | – |" in text
+    assert "0.300 ± 0.430 (n=3) · 0.3 · λ 0.10 · jerk " in text
     assert f"`{study_name('quick', FACTORS[2])}`" in text
     json.dumps(doc, allow_nan=False)  # what the script writes
 

@@ -192,6 +192,7 @@ def shield_reference(results: dict[str, Any]) -> list[dict[str, Any]]:
             "style": r["style"],
             "shield_rmse_after": r["rmse_to_regressor_after"],
             "shield_avoidable_violations": r["avoidable_violations"],
+            "shield_rms_jerk": r["rms_jerk"],
         }
         for r in sorted(rows, key=lambda r: r["style"])
     ]
@@ -232,8 +233,8 @@ def study_targets(doc: dict[str, Any], length: str, factor: str) -> list[dict[st
 def markdown(doc: dict[str, Any]) -> str:
     """The ablation's table: a row per length and factor, per style the after-recovery RMSE to
     the regressor (mean ± 95 % interval over seeds), the avoidable violations (mean over seeds of
-    their sum over the test traces) and the final lambda (mean ± interval); the shielded DNN's
-    RMSE and violations in the first row."""
+    their sum over the test traces), the final lambda and the RMS jerk (means over seeds); the
+    shielded DNN's RMSE, violations and jerk in the first row."""
     labels = {f["name"]: f["label"] for f in doc["factors"]}
     rows = {(r["length"], r["factor"], r["style"]): r for r in doc["summary"]}
     shield = {r["style"]: r for r in doc["shield"]}
@@ -252,7 +253,8 @@ def markdown(doc: dict[str, Any]) -> str:
     lines += [
         "",
         "Each cell: after-recovery RMSE to the regressor [m/s²] (mean ± 95 % interval over "
-        "seeds, n seeds) · avoidable violations (steps, mean over seeds) · final λ.",
+        "seeds, n seeds) · avoidable violations (steps, mean over seeds) · final λ · RMS jerk "
+        "[m/s³] (mean over seeds).",
     ]
     if doc["missing"]:
         lines += ["", "Not run: " + ", ".join(f"`{m}`" for m in doc["missing"]) + "."]
@@ -265,14 +267,17 @@ def _cell(r: dict[str, Any] | None) -> str:
     return (
         f"{_num(r['rmse_to_regressor_after'])} ± {_num(r['rmse_to_regressor_after_ci'])} "
         f"(n={r['seeds']}) · {_num(r['avoidable_violations'], 1)} · "
-        f"λ {_num(r['final_lambda'], 2)}"
+        f"λ {_num(r['final_lambda'], 2)} · jerk {_num(r['rms_jerk'], 2)}"
     )
 
 
 def _shield_cell(r: dict[str, Any] | None) -> str:
     if r is None:
         return "–"
-    return f"{_num(r['shield_rmse_after'])} · {_num(r['shield_avoidable_violations'], 0)}"
+    return (
+        f"{_num(r['shield_rmse_after'])} · {_num(r['shield_avoidable_violations'], 0)} · "
+        f"jerk {_num(r['shield_rms_jerk'], 2)}"
+    )
 
 
 def _num(value: float | None, digits: int = 3) -> str:
