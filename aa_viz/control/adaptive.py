@@ -11,10 +11,9 @@ from __future__ import annotations
 import polars as pl
 import torch
 
-from aa_viz.config import STYLES, IdentifierConfig
+from aa_viz.config import STYLES
 from aa_viz.data.batches import TraceBatch
 from aa_viz.driving.drive import Controller
-from aa_viz.styles.online import identify_by_rules
 
 ADAPTIVE = "adaptive"
 """The adaptive controller's name in rollouts.parquet and eval_controllers.parquet."""
@@ -54,12 +53,6 @@ def adaptive_controller(agents: dict[str, Controller], identified: torch.Tensor)
         return actions.gather(0, choice).reshape(s["ego_v"].shape)
 
     return act
-
-
-def identify(following: pl.DataFrame, cfg: IdentifierConfig = IdentifierConfig()) -> pl.DataFrame:
-    """The online identification (the rule identifier with `cfg`) of every step of `following`'s
-    traces."""
-    return identify_by_rules(following, cfg)
 
 
 def switches(identification: pl.DataFrame) -> pl.DataFrame:

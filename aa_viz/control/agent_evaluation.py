@@ -21,7 +21,6 @@ from aa_viz.control.adaptive import (
     ADAPTIVE,
     adaptive_controller,
     identified_steps,
-    identify,
     switches,
 )
 from aa_viz.control.agent_files import load_best_state
@@ -40,6 +39,7 @@ from aa_viz.predictors.evaluation import evaluate_predictors
 from aa_viz.predictors.model_files import config_from_json
 from aa_viz.runs import Run
 from aa_viz.styles.identification_eval import evaluate_identifiers
+from aa_viz.styles.online import identify_by_rules
 from data_adapters.errors import EmptySelectionError
 from data_adapters.schema import ROLLOUT
 
@@ -280,7 +280,7 @@ def evaluate_controllers(
                 metrics.append(scores)
                 if i == 0:
                     agent_rows.append(rollout)
-        identification = identify(following, identifier)
+        identification = identify_by_rules(following, identifier)
         identifications.append(identification)
         for i, seed in enumerate(trained_seeds(run, style, "cdrl")):
             rollout = rollout_adaptive(run, seed, style, test, identification, regressor, device)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import polars as pl
 
 from aa_viz.config import STYLES, CutInConfig
-from aa_viz.control.adaptive import ADAPTIVE, identify
+from aa_viz.control.adaptive import ADAPTIVE
 from aa_viz.control.agent_evaluation import rollout_adaptive, rollout_agent
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.trainer import BEST
@@ -20,6 +20,7 @@ from aa_viz.driving.cut_in_metrics import CUT_IN_METRICS, cut_in_metrics
 from aa_viz.predictors.evaluation import closed_loop
 from aa_viz.predictors.style_predictors import load_predictors
 from aa_viz.runs import Run
+from aa_viz.styles.online import identify_by_rules
 from data_adapters.schema import ROLLOUT
 
 ONLINE = "online"
@@ -57,7 +58,7 @@ def cut_in_rollouts(
             seeds[0],
             ONLINE,
             batch,
-            identify(scenarios),
+            identify_by_rules(scenarios),
             None,
             device,
         )
