@@ -120,22 +120,17 @@ def cell_state(cell: Cell, job: CellJob) -> dict[str, Any]:
         "controller": cell.controller,
         "seed": cell.seed,
         "settings": {name: format_value(value) for name, value in cell.settings},
-        "configs": configs_json(job),
+        "configs": configs_json(job.sac, job.env, job.train),
         "segments": [],
     }
 
 
-def configs_json(job: CellJob) -> dict[str, Any]:
-    """The cell's configs as JSON values, without where it runs (the device)."""
-    doc = {k: dataclasses.asdict(getattr(job, k)) for k in ("sac", "env", "train")}
+def configs_json(sac: SACConfig, env: EnvConfig, train: AgentTrainingConfig) -> dict[str, Any]:
+    """A cell's configs as JSON values, without where it runs (the device)."""
+    doc = {"sac": dataclasses.asdict(sac), "env": dataclasses.asdict(env)}
+    doc["train"] = dataclasses.asdict(train)
     del doc["train"]["device"]
     return json.loads(json.dumps(doc))
-
-
-def default_configs_json() -> dict[str, Any]:
-    """configs_json's form of the configs' defaults (what a field added after a cell was trained
-    had then)."""
-    return configs_json(CellJob(Cell("", "", 0), SACConfig(), EnvConfig(), AgentTrainingConfig()))
 
 
 def read_state(folder: Path, job: CellJob) -> dict[str, Any] | None:
@@ -151,7 +146,8 @@ def read_state(folder: Path, job: CellJob) -> dict[str, Any] | None:
         raise CellError(
             f"study cell {path}", f"cannot be read ({first_line(err)})", "delete the cell's folder"
         ) from err
-    now, defaults = configs_json(job), default_configs_json()
+    now = configs_json(job.sac, job.env, job.train)
+    defaults = configs_json(SACConfig(), EnvConfig(), AgentTrainingConfig())
     for group, fields in now.items():
         for name, value in fields.items():
             before = saved.get(group, {}).get(name, defaults[group][name])  # added since: default
