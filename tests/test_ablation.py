@@ -35,11 +35,14 @@ def test_every_study_pins_the_base_and_changes_one_setting():
         pairs = [a[2:].split("=", 1) for a in args if "=" in a]
         given = {key.replace("-", "_"): value for key, value in pairs}
         assert {"--quiet", "--resume"} <= set(args)
-        assert given["episodes"] == "1800" and given["seeds"] == "3"
+        assert given["episodes"] == "1800" and given["seeds"] == str(factor.seeds)
+        assert factor.seeds == (5 if factor is CHOSEN else 3)
         assert given["ego_drl_styles"] == "" and given["name"] == study_name("quick3x", factor)
         changed = {k for k in base if given[k] != base[k]}
         assert changed == {k for k, _ in factor.options}
         assert len(changed) == (0 if factor.name == "base" else 1)
+    if CHOSEN not in FACTORS:  # a combination: more than one change
+        assert len(CHOSEN.options) > 1
 
 
 def test_the_study_options_exist_and_parse():
@@ -157,7 +160,7 @@ def test_the_committed_ablation_json_is_rendered_from_the_committed_records():
         assert path.stem == record["study"] and record["per_seed"], path
 
 
-def test_the_chosen_study_trains_five_seeds_of_the_profiles_defaults():
+def test_the_chosen_study_trains_five_seeds_of_the_quick_profile():
     from aa_viz.config import AGENT_PROFILES
 
     args = study_arguments(Path("r"), "quick", CHOSEN)

@@ -1,8 +1,8 @@
 """The ablation of the C-DRL agents' training: one study per factor, each changing one setting of
-the quick profile as it was, and a study of the chosen combination (5 seeds, the targets), at
-quick length and 3x quick length, C-DRL of every style, 3 seeds; and its table, from the studies'
-per-seed rows, beside the shielded regressor's figures on the same test traces (the bar C-DRL
-must clear).
+the quick profile as it was (3 seeds; the chosen one, CHOSEN, 5 seeds, on which the targets are
+judged), at quick length and 3x quick length, C-DRL of every style; and its table, from the
+studies' per-seed rows, beside the shielded regressor's figures on the same test traces (the bar
+C-DRL must clear).
 
 `scripts/ablation.py run RUN` trains the studies (`aa-viz study`) and commits each one's per-seed
 rows as a record (docs/results/ablation/<study>.json); `scripts/ablation.py render` writes
@@ -70,8 +70,10 @@ FACTORS = (
     ),
     Factor(
         "selection-rmse",
-        "best model by validation after-recovery RMSE (safe ones first), not by return",
+        "best model by validation after-recovery RMSE (safe ones first), not by return; the "
+        "quick profile's choice (5 seeds)",
         (("selection", "rmse"),),
+        seeds=5,
     ),
     Factor(
         "stored_action-executed",
@@ -91,16 +93,12 @@ FACTORS = (
 )
 """One factor at a time from the quick profile as it was before the ablation (`base`)."""
 
-CHOSEN = Factor(
-    "chosen",
-    "the quick profile's defaults now: best model by after-recovery RMSE (5 seeds)",
-    (("selection", "rmse"),),
-    seeds=5,
-)
-"""The combination the profiles now use (what the factors showed), with the 5 seeds on which the
-targets are judged (`study_targets`)."""
+CHOSEN = next(f for f in FACTORS if f.name == "selection-rmse")
+"""The combination the quick profile now uses, the best of the factors: best model by
+after-recovery RMSE alone (no other factor helped), so its study is that factor's, with the 5
+seeds on which the targets are judged (`study_targets`)."""
 
-STUDIES = (*FACTORS, CHOSEN)
+STUDIES = FACTORS if CHOSEN in FACTORS else (*FACTORS, CHOSEN)
 """Every study of the ablation, in the table's order."""
 
 LENGTHS = {"quick": 1, "quick3x": 3}
