@@ -147,7 +147,7 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
         "study": study_name(length, factor),
         "length": length,
         "factor": factor.name,
-        "arguments": study_arguments(Path("RUN"), length, factor),
+        "arguments": study_arguments(Path("RUN"), length, factor, seeds["seed"].n_unique()),
         "per_seed": seeds.to_dicts(),
     }
 
