@@ -81,7 +81,7 @@ def test_switches_count_the_changes_of_the_identified_style():
 
 
 def test_the_adaptive_targets_compare_with_the_oracle_within_ten_percent():
-    from aa_viz.control.agent_evaluation import adaptive_targets
+    from aa_viz.control.seed_summary import adaptive_targets
 
     oracle = {"rmse_to_regressor_after": 0.20}
     near = {"rmse_to_regressor_after": 0.219, "avoidable_violations_worst_seed": 0}

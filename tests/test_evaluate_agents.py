@@ -8,7 +8,8 @@ import numpy as np
 import polars as pl
 import pytest
 
-from aa_viz.control.agent_evaluation import headline, interval, summary, trace_metrics
+from aa_viz.control.agent_evaluation import trace_metrics
+from aa_viz.control.seed_summary import headline, interval, summary
 
 
 def _rollout(below: list[int], trace: str, controller: str = "cdrl") -> pl.DataFrame:

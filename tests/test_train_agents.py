@@ -18,9 +18,10 @@ import torch
 from agent_data import HeadwaySeeker, following
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
-from aa_viz.control.agent_evaluation import evaluate_controllers, summary
+from aa_viz.control.agent_evaluation import evaluate_controllers
 from aa_viz.control.checkpoint import load_state
 from aa_viz.control.pool import train_agents
+from aa_viz.control.seed_summary import summary
 from aa_viz.control.style_data import style_trace_ids
 from aa_viz.control.trainer import measured_violations, selection_score, train_agent
 from aa_viz.data.batches import batch_traces

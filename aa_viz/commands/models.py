@@ -16,9 +16,10 @@ from aa_viz.config import (
     RegressorConfig,
     regressor_preset,
 )
-from aa_viz.control.agent_evaluation import evaluate_run, headline
+from aa_viz.control.agent_evaluation import evaluate_run
 from aa_viz.control.cut_in_evaluation import cut_in_summary, evaluate_cut_ins
 from aa_viz.control.device import DEVICES
+from aa_viz.control.seed_summary import headline
 from aa_viz.data.batches import BATCH_COLUMNS
 from aa_viz.driving.drive import FEATURES
 from aa_viz.errors import OptionError

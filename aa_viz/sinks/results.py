@@ -17,8 +17,8 @@ import polars as pl
 
 from aa_viz import paper
 from aa_viz.config import STYLES
-from aa_viz.control.agent_evaluation import summary, targets
 from aa_viz.control.cut_in_evaluation import cut_in_summary
+from aa_viz.control.seed_summary import summary, targets
 from aa_viz.runs import Run, git_commit, versions
 
 FORMAT = "aa-viz-results/1"
@@ -38,7 +38,7 @@ SUMMARY_FIELDS = (
     "min_headway",
     "rms_jerk",
 )
-"""The per-(controller, style) figures kept from aa_viz.control.agent_evaluation.summary."""
+"""The per-(controller, style) figures kept from aa_viz.control.seed_summary.summary."""
 
 
 def machine() -> dict[str, Any]:

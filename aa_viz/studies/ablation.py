@@ -18,7 +18,7 @@ from typing import Any
 import polars as pl
 
 from aa_viz.config import AGENT_PROFILES, STYLES
-from aa_viz.control.agent_evaluation import per_seed, seed_summary, targets_of
+from aa_viz.control.seed_summary import per_seed, seed_summary, targets_of
 from aa_viz.studies.tables import STUDY, STUDY_FIGURES, STUDY_INTERVALS
 
 FORMAT = "aa-viz ablation 1"
@@ -215,7 +215,7 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
 def study_targets(doc: dict[str, Any], length: str, factor: str) -> list[dict[str, Any]]:
     """The issue's targets for C-DRL as one study of the ablation measured them (mean over its
     seeds, the worst seed's avoidable violations, the final lambda), against the shielded DNN of
-    the demo: aa_viz.control.agent_evaluation.targets_of. Empty when the study is missing."""
+    the demo: aa_viz.control.seed_summary.targets_of. Empty when the study is missing."""
     rows = {
         ("cdrl", r["style"]): r
         for r in doc["summary"]

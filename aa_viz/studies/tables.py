@@ -1,7 +1,7 @@
 """A study's tables: `study.parquet`, one row per cell and test trace (the cell, its settings,
 every metric `aa-viz evaluate` gives an agent, the lambda at the end of training and the Ray nodes
 that ran it), and `study_summary.parquet`, per style, controller and setting the mean and 95 %
-interval over seeds (aa_viz.control.agent_evaluation.summary: one evaluation, one summary)."""
+interval over seeds (aa_viz.control.seed_summary.summary: one evaluation, one summary)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from typing import Any
 
 import polars as pl
 
-from aa_viz.control.agent_evaluation import EVAL_COLUMNS, PER_SEED, SUMMARY_METRICS, summary
+from aa_viz.control.agent_evaluation import EVAL_COLUMNS
+from aa_viz.control.seed_summary import PER_SEED, SUMMARY_METRICS, summary
 from aa_viz.studies.grid import Cell, format_value
 
 STUDY, SUMMARY = "study.parquet", "study_summary.parquet"
