@@ -10,8 +10,8 @@ from pathlib import Path
 import polars as pl
 
 from aa_viz.control.adaptive import ADAPTIVE
-from aa_viz.control.agent_evaluation import summary
 from aa_viz.control.cut_in_evaluation import cut_in_summary
+from aa_viz.control.seed_summary import summary
 from aa_viz.runs import Run
 from gallery._script import run_script
 from gallery._tables import write_table_artefact

@@ -7,7 +7,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aa_viz.control.agent_evaluation import targets
+from aa_viz.control.seed_summary import targets
 from aa_viz.runs import Run
 from gallery._script import run_script
 from gallery._tables import write_table_artefact

@@ -34,14 +34,9 @@ from hypothesis import strategies as st
 
 from aa_viz.cli import main
 from aa_viz.errors import RunFileError, StaleRunError
-from aa_viz.runs import (
-    DEBRIS_AGE_S,
-    MANIFEST,
-    STAGING_LOCK,
-    STAGING_SUFFIX,
-    Run,
-    fingerprint,
-)
+from aa_viz.runs import MANIFEST, Run
+from aa_viz.runs.provenance import fingerprint
+from aa_viz.runs.staging import DEBRIS_AGE_S, STAGING_LOCK, STAGING_SUFFIX
 from aa_viz.sinks import explorer
 from data_adapters.errors import InputError
 from data_adapters.schema import ROLLOUT

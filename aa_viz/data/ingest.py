@@ -19,14 +19,8 @@ from aa_viz.config import FollowingConfig
 from aa_viz.data.extract import COUNT_SCHEMA, FollowingResult, extract_batches
 from aa_viz.errors import OptionError, RunFileError
 from aa_viz.progress import Progress
-from aa_viz.runs import (
-    MANIFEST,
-    QUARANTINE_PREFIX,
-    STAGING_LOCK,
-    Run,
-    default_run_name,
-    staging_folder,
-)
+from aa_viz.runs import MANIFEST, QUARANTINE_PREFIX, Run, default_run_name
+from aa_viz.runs.staging import STAGING_LOCK, staging_folder
 from data_adapters.errors import InvalidValueError
 from data_adapters.pairing import pairs_from_tracks
 from data_adapters.schema import PairData

@@ -19,7 +19,8 @@ from aa_viz import paper
 from aa_viz.config import STYLES
 from aa_viz.control.cut_in_evaluation import cut_in_summary
 from aa_viz.control.seed_summary import summary, targets
-from aa_viz.runs import Run, git_commit, versions
+from aa_viz.runs import Run
+from aa_viz.runs.provenance import git_commit, versions
 
 FORMAT = "aa-viz-results/1"
 """Marker of a results document."""

@@ -16,13 +16,8 @@ import copy
 import dataclasses
 import datetime as dt
 import fcntl
-import glob
 import json
 import os
-import platform
-import secrets
-import shutil
-import subprocess
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -31,28 +26,19 @@ from typing import Any
 
 import polars as pl
 
-from aa_viz import __version__
 from aa_viz.errors import RunError, RunFileError, StaleRunError
-from data_adapters.io import atomic_path, file_sha256, write_text_atomic
+from aa_viz.runs.provenance import fingerprint, git_commit, matches, versions
+from aa_viz.runs.staging import remove_debris, sweep_staging
+from data_adapters.io import atomic_path, write_text_atomic
 from data_adapters.schema import require_columns
 
 MANIFEST = "manifest.json"
 LOCK_FILE = ".manifest.lock"
 """beside manifest.json: flock-ed around every read-modify-write of the manifest."""
-STAGING_SUFFIX = ".partial"
-"""suffix of the hidden staging folders (`.NAME.<random>.partial/`) that ingest builds beside its
---out and renames in; each holds STAGING_LOCK, flock-ed while its process lives."""
-STAGING_LOCK = ".staging.lock"
 TRACKED_FOLDERS = ("models", "agents")
 """folders whose files carry provenance, besides the run's top-level tables."""
 QUARANTINE_PREFIX = "stale-"
 """`RUN/stale-<time>/`: where re-ingest moves the artefacts the new data make stale."""
-DEBRIS_AGE_S = 1.0
-"""[s] a temporary file no process holds locked is removed once it is this old. Our choice: a
-writer locks its file microseconds after creating it."""
-UNLOCKED_STAGING_AGE_S = 60.0
-"""[s] a staging folder without its lock file (an older aa-viz, or one being created this
-instant) is removed once it is this old. Our choice."""
 
 
 def default_run_name(command: str) -> str:
@@ -72,161 +58,6 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, (str, int, float, bool)) or value is None:
         return value
     return repr(value)
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python, aa-viz and the main libraries, for the manifest (read from package
-    metadata, so nothing heavy is imported)."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version(), "aa_viz": __version__}
-    for name in ("polars", "numpy", "torch", "rerun-sdk", "streamlit", "viser"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            continue
-    return out
-
-
-def git_commit() -> str | None:
-    """The repository's HEAD commit, or None outside a git checkout."""
-    try:
-        res = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return res.stdout.strip() or None if res.returncode == 0 else None
-
-
-# --- file fingerprints ----------------------------------------------------------------------
-_SHA_CACHE: dict[tuple[str, int, int, int], str] = {}
-
-
-def _sha(path: Path, st: os.stat_result) -> str:
-    """SHA-256 of `path`, computed once per (file, size, mtime) in this process."""
-    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
-    if key not in _SHA_CACHE:
-        _SHA_CACHE[key] = file_sha256(path)
-    return _SHA_CACHE[key]
-
-
-def fingerprint(path: str | Path, known: dict[str, Any] | None = None) -> dict[str, Any]:
-    """{sha256, size, mtime_ns} of a file; the hash is taken from `known` (a record of the same
-    file) when size and mtime agree, else computed."""
-    path = Path(path)
-    st = path.stat()
-    same = known and known.get("size") == st.st_size and known.get("mtime_ns") == st.st_mtime_ns
-    if same and known.get("sha256"):
-        sha = str(known["sha256"])
-    else:
-        sha = _sha(path, st)
-    return {"sha256": sha, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
-
-
-def matches(path: str | Path, record: dict[str, Any]) -> bool:
-    """Whether the file at `path` is the one `record` describes (same size and mtime, or, after a
-    copy that changed the mtime, the same SHA-256)."""
-    path = Path(path)
-    try:
-        st = path.stat()
-    except OSError:
-        return False
-    if st.st_size != record.get("size"):
-        return False
-    if st.st_mtime_ns == record.get("mtime_ns"):
-        return True
-    return _sha(path, st) == record.get("sha256")
-
-
-# --- locks, staging folders and debris --------------------------------------------------------
-def _lock_is_free(path: Path) -> bool:
-    """True when no living process holds an flock on `path` (so its owner is gone)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        return False
-    finally:
-        os.close(fd)
-    return True
-
-
-def _age_s(path: Path) -> float:
-    try:
-        return time.time() - path.stat().st_mtime
-    except OSError:
-        return 0.0
-
-
-def sweep_staging(out: str | Path) -> list[Path]:
-    """Remove the staging folders (`.NAME.*.partial/`) beside `out` whose process is gone; returns
-    them. A living process's folder (its lock held) is left alone."""
-    out = Path(out)
-    removed = []
-    pattern = f".{glob.escape(out.name)}.*{STAGING_SUFFIX}"
-    for folder in out.parent.glob(pattern) if out.parent.is_dir() else ():
-        if not folder.is_dir():
-            continue
-        lock = folder / STAGING_LOCK
-        dead = _lock_is_free(lock) if lock.exists() else _age_s(folder) > UNLOCKED_STAGING_AGE_S
-        if dead:
-            shutil.rmtree(folder, ignore_errors=True)
-            removed.append(folder)
-    return removed
-
-
-@contextlib.contextmanager
-def staging_folder(out: str | Path) -> Iterator[Path]:
-    """A new hidden `.NAME.<random>.partial/` beside `out`, locked while this process lives and
-    removed on exit (one left by a killed process is removed by the next sweep_staging)."""
-    out = Path(out)
-    sweep_staging(out)
-    # The name is chosen here, not by mkdtemp, so that a Ctrl+C or SIGTERM raised at any point
-    # after the folder exists (the handler runs between any two bytecodes) is cleaned up below.
-    fd = None
-    while True:
-        staging = out.parent / f".{out.name}.{secrets.token_hex(6)}{STAGING_SUFFIX}"
-        if not staging.exists():
-            break
-    owned: Path | None = staging
-    try:
-        try:
-            staging.mkdir(mode=0o700)
-        except FileExistsError:  # another process drew the same name this instant: not ours
-            owned = None
-            raise
-        fd = os.open(staging / STAGING_LOCK, os.O_RDWR | os.O_CREAT, 0o600)
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield staging
-    finally:
-        if fd is not None:
-            os.close(fd)
-        if owned is not None:
-            shutil.rmtree(owned, ignore_errors=True)
-
-
-def _remove_debris(folder: Path) -> list[Path]:
-    """Remove the temporary files (`.NAME.*.tmp`, data_adapters.io.atomic_path) under `folder`
-    that no living writer holds locked."""
-    removed = []
-    stray = folder / STAGING_LOCK  # a staging folder renamed into a run keeps its lock a moment
-    if stray.is_file() and _lock_is_free(stray):
-        with contextlib.suppress(OSError):
-            stray.unlink()
-    for path in folder.rglob(".*.tmp"):
-        if path.is_file() and _age_s(path) > DEBRIS_AGE_S and _lock_is_free(path):
-            with contextlib.suppress(OSError):
-                path.unlink()
-                removed.append(path)
-    return removed
 
 
 # --- which step to re-run ---------------------------------------------------------------------
@@ -375,7 +206,7 @@ class Run:
         it (only those no living process holds)."""
         with contextlib.suppress(OSError):
             sweep_staging(self.path)
-            _remove_debris(self.path)
+            remove_debris(self.path)
 
     def rel(self, path: str | Path) -> str | None:
         """`path` relative to the run folder (posix), or None when it lies outside."""
@@ -666,7 +497,7 @@ class Run:
         self._written.clear()
         self._forced = False
         with contextlib.suppress(OSError):
-            _remove_debris(self.path)
+            remove_debris(self.path)
 
     def attribution(self) -> str | None:
         """The data attribution recorded by ingest, which must travel with the data and its
