@@ -158,6 +158,79 @@ def _validate_manifest(doc: Any, where: str) -> dict[str, Any]:
     return doc
 
 
+_Write = tuple[int, dict[str, Any]]
+"""(index of the manifest step, the file's fingerprint as that step recorded it)."""
+
+
+def _recorded_writes(steps: list[dict[str, Any]]) -> tuple[dict[str, _Write], int | None]:
+    """Each file's latest recorded write, and when the first step that records its writes was
+    recorded [ns since the epoch] (None when none does)."""
+    latest: dict[str, _Write] = {}
+    first_ns = None
+    for i, step in enumerate(steps):
+        if "writes" in step and isinstance(step.get("recorded_ns"), int):
+            first_ns = min(first_ns or step["recorded_ns"], step["recorded_ns"])
+        for rel, record in (step.get("writes") or {}).items():
+            latest[rel] = (i, record)
+    return latest, first_ns
+
+
+def _forced_reads(steps: list[dict[str, Any]]) -> dict[str, _Write]:
+    """The files --force steps read, each as the latest such step found it."""
+    adopted: dict[str, _Write] = {}
+    for i, step in enumerate(steps):
+        if step.get("forced"):
+            adopted.update({rel: (i, r) for rel, r in (step.get("reads") or {}).items()})
+    return adopted
+
+
+def _stale_by_reads(
+    root: Path, steps: list[dict[str, Any]], latest: dict[str, _Write], disk: dict[str, Stale]
+) -> dict[str, Stale]:
+    """The recorded files (still on disk, not in `disk`) whose step read a file that is stale or
+    has changed since, directly or further up the steps that wrote what it read."""
+    causes: dict[int, Stale | None] = {}
+
+    def cause_of(i: int, visiting: frozenset[int]) -> Stale | None:
+        if i in causes:
+            return causes[i]
+        if i in visiting:
+            return None
+        step = steps[i]
+        own = set(step.get("writes") or {})
+        found = None
+        for rel, record in (step.get("reads") or {}).items():
+            if rel in own:
+                continue
+            if rel in disk:
+                found = disk[rel]
+                break
+            path = root / rel
+            if not path.is_file():
+                continue
+            if not matches(path, record):
+                command = step["command"]
+                found = Stale(rel, f"{rel} changed after `{command}` read it", command)
+                break
+            if step.get("forced"):
+                continue  # taken as it was, whatever made it
+            if rel in latest and latest[rel][0] != i:
+                found = cause_of(latest[rel][0], visiting | {i})
+                if found is not None:
+                    break
+        causes[i] = found
+        return found
+
+    out: dict[str, Stale] = {}
+    for rel, (i, _) in latest.items():
+        if rel in disk or not (root / rel).is_file():
+            continue
+        cause = cause_of(i, frozenset())
+        if cause is not None:
+            out[rel] = Stale(rel, cause.reason, cause.command)
+    return out
+
+
 class Run:
     """A run folder. `Run.create(path)` makes it; `Run.open(path)` requires it to exist."""
 
@@ -562,19 +635,20 @@ class Run:
         """The stale run files (relative path -> Stale). Empty for a run whose manifest records
         no files (made by hand, or by an aa-viz before provenance)."""
         steps = self._read_manifest()["steps"]
-        latest: dict[str, tuple[int, dict[str, Any]]] = {}
-        first_ns = None
-        for i, step in enumerate(steps):
-            if "writes" in step and isinstance(step.get("recorded_ns"), int):
-                first_ns = min(first_ns or step["recorded_ns"], step["recorded_ns"])
-            for rel, record in (step.get("writes") or {}).items():
-                latest[rel] = (i, record)
+        latest, first_ns = _recorded_writes(steps)
         if first_ns is None and not latest:
             return {}
-        adopted: dict[str, tuple[int, dict[str, Any]]] = {}  # read as they were by a --force step
-        for i, step in enumerate(steps):
-            if step.get("forced"):
-                adopted.update({rel: (i, r) for rel, r in (step.get("reads") or {}).items()})
+        disk = self._changed_on_disk(steps, latest, first_ns)
+        out = {**_stale_by_reads(self.path, steps, latest, disk), **disk}
+        return dict(sorted(out.items()))
+
+    def _changed_on_disk(
+        self, steps: list[dict[str, Any]], latest: dict[str, _Write], first_ns: int | None
+    ) -> dict[str, Stale]:
+        """The tracked files that are not what their step recorded, or that were written after
+        the first recorded step without being recorded; a file a later --force step read as it
+        is counts as recorded."""
+        adopted = _forced_reads(steps)
         disk: dict[str, Stale] = {}
         for rel in self.tracked_files():
             path = self.path / rel
@@ -598,46 +672,7 @@ class Run:
                     "finish?",
                     producer_of(rel),
                 )
-        causes: dict[int, Stale | None] = {}
-
-        def cause_of(i: int, visiting: frozenset[int]) -> Stale | None:
-            if i in causes:
-                return causes[i]
-            if i in visiting:
-                return None
-            step = steps[i]
-            own = set(step.get("writes") or {})
-            found = None
-            for rel, record in (step.get("reads") or {}).items():
-                if rel in own:
-                    continue
-                if rel in disk:
-                    found = disk[rel]
-                    break
-                path = self.path / rel
-                if not path.is_file():
-                    continue
-                if not matches(path, record):
-                    command = step["command"]
-                    found = Stale(rel, f"{rel} changed after `{command}` read it", command)
-                    break
-                if step.get("forced"):
-                    continue  # taken as it was, whatever made it
-                if rel in latest and latest[rel][0] != i:
-                    found = cause_of(latest[rel][0], visiting | {i})
-                    if found is not None:
-                        break
-            causes[i] = found
-            return found
-
-        out = dict(disk)
-        for rel, (i, _) in latest.items():
-            if rel in out or not (self.path / rel).is_file():
-                continue
-            cause = cause_of(i, frozenset())
-            if cause is not None:
-                out[rel] = Stale(rel, cause.reason, cause.command)
-        return dict(sorted(out.items()))
+        return disk
 
     def check(
         self,
