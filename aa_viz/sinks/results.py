@@ -134,14 +134,27 @@ def results_table(doc: dict[str, Any]) -> str:
     C-DRL and the shielded regressor after recovery (mean ± 95 % interval over seeds), avoidable
     violations, lambda, Ego_DRL below omega, whether C-DRL clears the shield, and the adaptive
     controller where the run has it."""
+    header = ["| | " + " | ".join(STYLES) + " |", "|---|" + "---|" * len(STYLES)]
+    return "\n".join(header + _open_loop_rows(doc) + _controller_rows(doc))
+
+
+def _open_loop_rows(doc: dict[str, Any]) -> list[str]:
+    """Open-loop MAE of the DNN, IDM-MAE and the IDM preset, the paper's in brackets."""
     mae, ref = doc["open_loop_mae"], doc["paper_open_loop_mae"]
-    lines = ["| | " + " | ".join(STYLES) + " |", "|---|" + "---|" * len(STYLES)]
+    lines = []
     for model, name in (("dnn", "DNN"), ("idm_mae", "IDM-MAE"), ("idm", "IDM preset")):
         cells = [
             f"{_number(mae.get(s, {}).get(model))} ({_number(ref.get(s, {}).get(model))})"
             for s in STYLES
         ]
         lines.append(_row(f"open-loop MAE, {name} [m/s²] (paper)", cells))
+    return lines
+
+
+def _controller_rows(doc: dict[str, Any]) -> list[str]:
+    """Closed-loop rows: C-DRL beside the shield and the adaptive controller, violations, lambda
+    and Ego_DRL's share below omega."""
+    lines = []
     cdrl = {s: _controller(doc, "cdrl", s) for s in STYLES}
     shield = {s: _controller(doc, "shielded_dnn", s) for s in STYLES}
     seeds = max((r["seeds"] for r in cdrl.values() if r), default=0)
@@ -197,7 +210,7 @@ def results_table(doc: dict[str, Any]) -> str:
             [f"{below[s]:.0%}" if s in below else "–" for s in STYLES],
         )
     )
-    return "\n".join(lines)
+    return lines
 
 
 def targets_table(doc: dict[str, Any]) -> str:
