@@ -2,6 +2,7 @@
 
     python scripts/ablation.py run runs/demo                 # quick length, every factor
     python scripts/ablation.py run runs/demo --length quick3x --factors base,selection-rmse
+    python scripts/ablation.py run runs/demo --factors selection-rmse --styles normal  # one style
     python scripts/ablation.py record runs/demo              # records of studies run elsewhere
     python scripts/ablation.py render                        # docs/results/ablation.{json,md}
     python scripts/render_results.py                         # the docs' block from the JSON
@@ -20,6 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from aa_viz.config import STYLES
 from aa_viz.studies.ablation import (
     LENGTHS,
     STUDIES,
@@ -56,7 +58,8 @@ def write_record(run: Path, length: str, factor) -> None:
 def run(args: argparse.Namespace) -> int:
     aa_viz = shutil.which("aa-viz") or str(Path(sys.executable).with_name("aa-viz"))
     for factor in chosen(args.factors):
-        command = [aa_viz, *study_arguments(args.run, args.length, factor, args.seeds)]
+        styles = tuple(args.styles.split(",")) if args.styles else STYLES
+        command = [aa_viz, *study_arguments(args.run, args.length, factor, args.seeds, styles)]
         print(" ".join(command), flush=True)
         done = subprocess.run(command, check=False)
         if done.returncode:
@@ -90,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--length", choices=list(LENGTHS), default="quick")
     train.add_argument("--factors", help="comma-separated factor names (default: all)")
     train.add_argument("--seeds", type=int, help="seeds per study (default: the study's own)")
+    train.add_argument("--styles", help="comma-separated styles (default: every style)")
     records = sub.add_parser("record", help="write the records of the studies finished in RUN")
     records.add_argument("run", type=Path)
     records.add_argument("--factors", help="comma-separated factor names (default: all)")

@@ -97,7 +97,8 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         if record is not None:  # FACTORS[2] was not run
             (records / f"{record['study']}.json").write_text(json.dumps(record))
     assert study_record(tmp_path, "quick", FACTORS[2]) is None
-    assert "--seeds=1" in study_record(tmp_path, "quick", step)["arguments"]
+    arguments = study_record(tmp_path, "quick", step)["arguments"]
+    assert {"--seeds=1", "--styles=normal"} <= set(arguments)
     demo = {
         "controllers": [
             {

@@ -111,15 +111,24 @@ def study_name(length: str, factor: Factor) -> str:
     return f"ablation-{length}-{factor.name}"
 
 
-def study_arguments(run: Path, length: str, factor: Factor, seeds: int | None = None) -> list[str]:
+def study_arguments(
+    run: Path,
+    length: str,
+    factor: Factor,
+    seeds: int | None = None,
+    styles: tuple[str, ...] = STYLES,
+) -> list[str]:
     """The `aa-viz study` command line (after `aa-viz`) of one factor at one length: C-DRL only
-    (no Ego_DRL), every style, `seeds` seeds (default: the factor's), resumable."""
+    (no Ego_DRL), `styles` (default every style), `seeds` seeds (default: the factor's),
+    resumable."""
     seeds = factor.seeds if seeds is None else seeds
     episodes = AGENT_PROFILES["quick"][2].episodes * LENGTHS[length]
+    some = [] if set(STYLES) <= set(styles) else ["--styles=" + ",".join(styles)]
     return [
         "study",
         str(run),
         "--profile=quick",
+        *some,
         f"--seeds={seeds}",
         "--ego-drl-styles=",
         f"--episodes={episodes}",
@@ -142,12 +151,14 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
     if not path.is_file():
         return None
     seeds = per_seed(pl.read_parquet(path), (), STUDY_FIGURES)
+    styles = tuple(s for s in STYLES if s in set(seeds["style"]))
+    arguments = study_arguments(Path("RUN"), length, factor, seeds["seed"].n_unique(), styles)
     return {
         "format": RECORD_FORMAT,
         "study": study_name(length, factor),
         "length": length,
         "factor": factor.name,
-        "arguments": study_arguments(Path("RUN"), length, factor, seeds["seed"].n_unique()),
+        "arguments": arguments,
         "per_seed": seeds.to_dicts(),
     }
 
