@@ -48,11 +48,34 @@ def idm_tags(
     params = params or IDM_PRESETS
     rng = np.random.default_rng(seed)
     styles = [STYLES[i % 3] for i in range(n_traces)]
-    lead_v, lead_a, lead_x = _leader(n_traces, steps, dt, rng)
     p = {
         k: torch.tensor([getattr(params[s], k) for s in styles], dtype=torch.float64)
         for k in PARAM_NAMES
     }
+    batch = _start_batch(*_leader(n_traces, steps, dt, rng), p)
+    track = drive(batch, lambda s: idm_terms(s["ego_v"], s["gap"], s["rel_v"], **p), dt)
+    ego_a = track["ego_a"] + noise * torch.from_numpy(rng.standard_normal((n_traces, steps)))
+    cols = {
+        **{k: track[k] for k in ("ego_x", "ego_v", "gap", "headway")},
+        "ego_a": ego_a,
+        **{k: batch.data[k] for k in ("lead_x", "lead_v", "lead_a")},
+    }
+    trace_styles = (
+        pl.DataFrame(
+            {"trace_id": list(batch.trace_ids), "n_steps": [steps] * n_traces, "label": styles}
+        )
+        .with_columns((pl.col("label") == s).cast(pl.Float64).alias(f"share_{s}") for s in STYLES)
+        .select("trace_id", "n_steps", *[f"share_{s}" for s in STYLES], "label")
+    )
+    return _tags_frame(batch.trace_ids, styles, cols, dt), trace_styles
+
+
+def _start_batch(
+    lead_v: np.ndarray, lead_a: np.ndarray, lead_x: np.ndarray, p: dict[str, torch.Tensor]
+) -> TraceBatch:
+    """The leaders' traces [n_traces, steps], each follower at its IDM's equilibrium gap behind at
+    the leader's first speed (ego_x, ego_v constant, ego_a 0: drive() writes them)."""
+    n_traces, steps = lead_x.shape
     gap0 = p["s0"].numpy() + lead_v[:, 0] * p["T"].numpy()
     full = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64))  # noqa: E731
     ego_x0 = lead_x[:, :1] - gap0[:, None] - LENGTH
@@ -68,20 +91,16 @@ def idm_tags(
         **{f"lead_{q}_lag{k}": full(np.full_like(lead_x, np.nan)) for q in "va" for k in (1, 2)},
     }
     ids = tuple(f"synthetic:{i:04d}" for i in range(n_traces))
-    batch = TraceBatch(
-        ids, data, torch.ones(n_traces, steps, dtype=torch.bool), torch.full((n_traces,), steps)
-    )
-    track = drive(batch, lambda s: idm_terms(s["ego_v"], s["gap"], s["rel_v"], **p), dt)
-    cols = {
-        "ego_x": track["ego_x"],
-        "ego_v": track["ego_v"],
-        "gap": track["gap"],
-        "headway": track["headway"],
-        "ego_a": track["ego_a"] + noise * torch.from_numpy(rng.standard_normal((n_traces, steps))),
-        "lead_x": data["lead_x"],
-        "lead_v": data["lead_v"],
-        "lead_a": data["lead_a"],
-    }
+    mask = torch.ones(n_traces, steps, dtype=torch.bool)
+    return TraceBatch(ids, data, mask, torch.full((n_traces,), steps))
+
+
+def _tags_frame(
+    ids: tuple[str, ...], styles: list[str], cols: dict[str, torch.Tensor], dt: float
+) -> pl.DataFrame:
+    """The tags table (one row per trace and step) of the driven traces `cols` [n_traces,
+    steps], each action tagged with its trace's style, with rel_v and the leader's lags."""
+    n_traces, steps = cols["ego_x"].shape
     frame = pl.DataFrame(
         {
             "recording_id": "synthetic",
@@ -97,7 +116,7 @@ def idm_tags(
         }
     )
     lag = lambda c, k: pl.col(c).shift(k).over("trace_id").alias(f"{c}_lag{k}")  # noqa: E731
-    tags = frame.with_columns(
+    return frame.with_columns(
         (pl.col("lead_v") - pl.col("ego_v")).alias("rel_v"),
         lag("lead_a", 1),
         lag("lead_a", 2),
@@ -107,9 +126,3 @@ def idm_tags(
         *[(pl.col("style") == s).alias(f"is_{s}") for s in STYLES],
         pl.lit("synthetic").alias("rule"),
     ).drop("style")
-    trace_styles = (
-        pl.DataFrame({"trace_id": list(ids), "n_steps": [steps] * n_traces, "label": styles})
-        .with_columns((pl.col("label") == s).cast(pl.Float64).alias(f"share_{s}") for s in STYLES)
-        .select("trace_id", "n_steps", *[f"share_{s}" for s in STYLES], "label")
-    )
-    return tags, trace_styles
