@@ -338,19 +338,7 @@ def ingest(
     (the step's "quarantined"). The counts are in `run.last_step("ingest")["counts"]`."""
     cfg = source_following(source, following or FollowingConfig())
     options = options or SourceOptions()
-    out = Path(out) if out is not None else Path("runs") / default_run_name("ingest")
-    if out.exists() and not out.is_dir():
-        raise RunFileError(
-            f"--out {out}", "is a file, not a folder", "give a new folder or a run folder"
-        )
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise RunFileError(
-            f"--out {out}",
-            f"cannot be created ({err.strerror})",
-            "give a folder path whose parents are folders you may write to",
-        ) from err
+    out = _output_folder(out)
     bar = Progress(total=4, desc=f"ingest {source}", unit="steps", enabled=progress)
     try:
         with staging_folder(out) as staging:
@@ -391,6 +379,25 @@ def ingest(
     finally:
         bar.close()
     return run
+
+
+def _output_folder(out: str | Path | None) -> Path:
+    """--out as a folder whose parent exists (default runs/ingest-<time>); RunFileError when it
+    is a file or its parent cannot be made."""
+    out = Path(out) if out is not None else Path("runs") / default_run_name("ingest")
+    if out.exists() and not out.is_dir():
+        raise RunFileError(
+            f"--out {out}", "is a file, not a folder", "give a new folder or a run folder"
+        )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RunFileError(
+            f"--out {out}",
+            f"cannot be created ({err.strerror})",
+            "give a folder path whose parents are folders you may write to",
+        ) from err
+    return out
 
 
 def markdown_table(frame: pl.DataFrame) -> str:
