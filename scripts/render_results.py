@@ -94,7 +94,9 @@ def render(doc: dict, benchmarks: list[dict] | None = None) -> dict[Path, str]:
     out[adaptive] = replace_block(text, "windows", window_choice_table(windows))
     agents = ROOT / "docs" / "sections" / "agents.md"
     text = replace_block(out[agents], "ablation", ablation_markdown(ablation))
-    out[agents] = replace_block(text, "ablation_targets", chosen)
+    text = replace_block(text, "ablation_targets", chosen)
+    longer = targets_table({"targets": ablation.get("targets_quick3x", [])})
+    out[agents] = replace_block(text, "ablation_targets_quick3x", longer)
     return out
 
 

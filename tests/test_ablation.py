@@ -90,10 +90,16 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         {("normal", 0): [0.1, 0.3], ("normal", 1): [0.2, 0.2], ("normal", 2): [0.4, 0.6]},
     )
     write_study(tmp_path, study_name("quick", step), {("normal", 0): [0.5]})
+    write_study(tmp_path, study_name("quick3x", CHOSEN), {("normal", 0): [0.04]})
     records = tmp_path / "records"
     records.mkdir()
-    for factor in (base, step, FACTORS[2]):
-        record = study_record(tmp_path, "quick", factor)
+    for length, factor in (
+        ("quick", base),
+        ("quick", step),
+        ("quick", FACTORS[2]),
+        ("quick3x", CHOSEN),
+    ):
+        record = study_record(tmp_path, length, factor)
         if record is not None:  # FACTORS[2] was not run
             (records / f"{record['study']}.json").write_text(json.dumps(record))
     assert study_record(tmp_path, "quick", FACTORS[2]) is None
@@ -137,7 +143,12 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     ]
     assert study_name("quick", FACTORS[2]) in doc["missing"]
     assert study_name("quick", base) not in doc["missing"]
-    assert len(doc["per_seed"]) == 4
+    assert len(doc["per_seed"]) == 5
+    # the chosen study ran at 3x only: its targets there, none at quick length
+    assert doc["targets"] == []
+    longer = {t["target"]: t for t in doc["targets_quick3x"] if t["style"] == "normal"}
+    assert longer["RMSE after recovery <= shielded DNN's"]["met"]  # 0.04 <= 0.15
+    assert longer["RMSE after recovery <= shielded DNN's"]["ours"] == pytest.approx(0.04)
     text = markdown(doc)
     assert "| | shielded DNN (the bar) | – | 0.150 · 0 · jerk 1.50 | – |" in text
     assert "0.300 ± 0.430 (n=3) · 0.3 · λ 0.10 · jerk " in text
