@@ -71,7 +71,7 @@ FACTORS = (
     Factor(
         "selection-rmse",
         "best model by validation after-recovery RMSE (safe ones first), not by return; the "
-        "quick profile's choice (5 seeds)",
+        "quick profile's choice",
         (("selection", "rmse"),),
         seeds=5,
     ),
