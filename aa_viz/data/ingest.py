@@ -19,7 +19,7 @@ from aa_viz.config import FollowingConfig
 from aa_viz.data.extract import COUNT_SCHEMA, FollowingResult, extract_batches
 from aa_viz.errors import OptionError, RunFileError
 from aa_viz.progress import Progress
-from aa_viz.runs import MANIFEST, QUARANTINE_PREFIX, Run, default_run_name
+from aa_viz.runs import MANIFEST, QUARANTINE_PREFIX, Run, default_run_name, make_folder
 from aa_viz.runs.staging import STAGING_LOCK, staging_folder
 from data_adapters.errors import InvalidValueError
 from data_adapters.pairing import pairs_from_tracks
@@ -385,18 +385,7 @@ def _output_folder(out: str | Path | None) -> Path:
     """--out as a folder whose parent exists (default runs/ingest-<time>); RunFileError when it
     is a file or its parent cannot be made."""
     out = Path(out) if out is not None else Path("runs") / default_run_name("ingest")
-    if out.exists() and not out.is_dir():
-        raise RunFileError(
-            f"--out {out}", "is a file, not a folder", "give a new folder or a run folder"
-        )
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise RunFileError(
-            f"--out {out}",
-            f"cannot be created ({err.strerror})",
-            "give a folder path whose parents are folders you may write to",
-        ) from err
+    make_folder(out, f"--out {out}", make=out.parent)
     return out
 
 

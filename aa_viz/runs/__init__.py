@@ -158,6 +158,21 @@ def _validate_manifest(doc: Any, where: str) -> dict[str, Any]:
     return doc
 
 
+def make_folder(folder: Path, label: str, make: Path | None = None) -> None:
+    """Make `make` (default `folder`) and its parents; RunFileError naming `label` when `folder`
+    is a file or `make` cannot be created."""
+    if folder.exists() and not folder.is_dir():
+        raise RunFileError(label, "is a file, not a folder", "give a new folder or a run folder")
+    try:
+        (folder if make is None else make).mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RunFileError(
+            label,
+            f"cannot be created ({err.strerror})",
+            "give a folder path whose parents are folders you may write to",
+        ) from err
+
+
 _Write = tuple[int, dict[str, Any]]
 """(index of the manifest step, the file's fingerprint as that step recorded it)."""
 
@@ -245,20 +260,7 @@ class Run:
     @classmethod
     def create(cls, path: str | Path) -> Run:
         run = cls(path)
-        if run.path.exists() and not run.path.is_dir():
-            raise RunFileError(
-                f"run folder {str(path)!r}",
-                "is a file, not a folder",
-                "give a new folder or a run folder",
-            )
-        try:
-            run.path.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise RunFileError(
-                f"run folder {str(path)!r}",
-                f"cannot be created ({err.strerror})",
-                "give a folder path whose parents are folders you may write to",
-            ) from err
+        make_folder(run.path, f"run folder {str(path)!r}")
         run.sweep()
         return run
 
