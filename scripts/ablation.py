@@ -57,8 +57,8 @@ def write_record(run: Path, length: str, factor) -> None:
 
 def run(args: argparse.Namespace) -> int:
     aa_viz = shutil.which("aa-viz") or str(Path(sys.executable).with_name("aa-viz"))
+    styles = tuple(args.styles.split(",")) if args.styles else STYLES
     for factor in chosen(args.factors):
-        styles = tuple(args.styles.split(",")) if args.styles else STYLES
         command = [aa_viz, *study_arguments(args.run, args.length, factor, args.seeds, styles)]
         print(" ".join(command), flush=True)
         done = subprocess.run(command, check=False)

@@ -77,8 +77,8 @@ def render(doc: dict, benchmarks: list[dict] | None = None) -> dict[Path, str]:
     readme = ROOT / "README.md"
     out[readme] = replace_block(out[readme], "benchmarks", summary_table(benchmarks))
     ablation = json.loads(ABLATION_JSON.read_text())
-    chosen = targets_table({"targets": ablation.get("targets", [])})
-    out[readme] = replace_block(out[readme], "ablation_targets", chosen)
+    judged = targets_table({"targets": ablation["targets"]["quick"]})
+    out[readme] = replace_block(out[readme], "ablation_targets_quick", judged)
     text = replace_block(BENCHMARKS_DOC.read_text(), "benchmarks", summary_table(benchmarks))
     for bench in benchmarks:
         text = replace_block(text, f"bench-{bench['name']}", figures_table(bench))
@@ -94,9 +94,9 @@ def render(doc: dict, benchmarks: list[dict] | None = None) -> dict[Path, str]:
     out[adaptive] = replace_block(text, "windows", window_choice_table(windows))
     agents = ROOT / "docs" / "sections" / "agents.md"
     text = replace_block(out[agents], "ablation", ablation_markdown(ablation))
-    text = replace_block(text, "ablation_targets", chosen)
-    longer = targets_table({"targets": ablation.get("targets_quick3x", [])})
-    out[agents] = replace_block(text, "ablation_targets_quick3x", longer)
+    for length, rows in ablation["targets"].items():
+        text = replace_block(text, f"ablation_targets_{length}", targets_table({"targets": rows}))
+    out[agents] = text
     return out
 
 

@@ -145,8 +145,8 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     assert study_name("quick", base) not in doc["missing"]
     assert len(doc["per_seed"]) == 5
     # the chosen study ran at 3x only: its targets there, none at quick length
-    assert doc["targets"] == []
-    longer = {t["target"]: t for t in doc["targets_quick3x"] if t["style"] == "normal"}
+    assert doc["targets"]["quick"] == []
+    longer = {t["target"]: t for t in doc["targets"]["quick3x"] if t["style"] == "normal"}
     assert longer["RMSE after recovery <= shielded DNN's"]["met"]  # 0.04 <= 0.15
     assert longer["RMSE after recovery <= shielded DNN's"]["ours"] == pytest.approx(0.04)
     text = markdown(doc)

@@ -211,20 +211,18 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     """The ablation document: per-seed rows and the summary (mean and 95 % interval over seeds)
     per length, factor and style of the studies recorded in `records`, the shield's figures
     from the demo's `results`, which studies are missing, and the targets as CHOSEN's study
-    meets them at quick length (`targets`, the ones judged) and at 3x (`targets_quick3x`)."""
+    meets them per length (`targets`: length -> rows; quick's are the ones judged)."""
     seeds, missing = collect(records)
     factors = [{"name": f.name, "label": f.label, "options": dict(f.options)} for f in STUDIES]
     doc: dict[str, Any] = {"format": FORMAT, "factors": factors, "missing": missing}
     doc["shield"] = shield_reference(results)
     if seeds.is_empty():
-        return doc | {"per_seed": [], "summary": [], "targets": [], "targets_quick3x": []}
+        return doc | {"per_seed": [], "summary": [], "targets": {length: [] for length in LENGTHS}}
     keys = ("length", "factor")
     summary = seed_summary(seeds, keys, tuple(STUDY_FIGURES), STUDY_INTERVALS)
     doc |= {"per_seed": seeds.to_dicts(), "summary": summary.to_dicts()}
-    return doc | {
-        "targets": study_targets(doc, "quick", CHOSEN.name),
-        "targets_quick3x": study_targets(doc, "quick3x", CHOSEN.name),
-    }
+    targets = {length: study_targets(doc, length, CHOSEN.name) for length in LENGTHS}
+    return doc | {"targets": targets}
 
 
 def study_targets(doc: dict[str, Any], length: str, factor: str) -> list[dict[str, Any]]:
