@@ -572,12 +572,15 @@ class EnvConfig:
     "eq7_lead_lags" adds the leader's acceleration and speed at t - dt and t - 2 dt, the
     regressor's own lag inputs (Table I), so the actor sees what the model it imitates sees. Not
     in the paper; docs/sections/agents.md has the ablation."""
-    action_space: Literal["acceleration", "delta"] = "acceleration"
+    action_space: Literal["acceleration", "delta", "residual"] = "acceleration"
     """what the actor outputs: "acceleration", the acceleration itself in [a_min, a_max] (Sec.
     III-C), limited to the previous one +- the curriculum's change limit; "delta", the change
     Delta a in [-max_delta_a, max_delta_a] added to the previous acceleration, so that every
-    action it can take is one the step executes (the curriculum's limit never binds). Not in the
-    paper; docs/sections/agents.md has the ablation."""
+    action it can take is one the step executes (the curriculum's limit never binds);
+    "residual", a correction in [a_min, a_max] added to the style's regressor's a_pred at the
+    state (residual RL, Johannink et al. 2019): a zero action imitates the regressor exactly, and
+    the agent learns where to depart from it. Not in the paper; docs/sections/agents.md has the
+    ablation."""
 
     def __post_init__(self) -> None:
         check_types(self)
@@ -757,13 +760,18 @@ class AgentTrainingConfig:
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
 # `quick` trains the three styles and Ego_DRL (aggressive) on the bundled sample in a few minutes,
-# choosing the best model by after-recovery RMSE (docs/sections/agents.md, the ablation).
+# with the residual actor and the best model by after-recovery RMSE (docs/sections/agents.md, the
+# ablation).
 AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
     "quick": (
         SACConfig(buffer_size=200_000, random_episodes=40, lambda_lr=0.1),
         EnvConfig(
-            limit_start_episode=40, limit_ramp_episodes=100, episode_steps=250, cost_margin=0.05
+            limit_start_episode=40,
+            limit_ramp_episodes=100,
+            episode_steps=250,
+            cost_margin=0.05,
+            action_space="residual",
         ),
         AgentTrainingConfig(
             episodes=600,

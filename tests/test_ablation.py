@@ -36,11 +36,12 @@ def test_every_study_pins_the_base_and_changes_one_setting():
         given = {key.replace("-", "_"): value for key, value in pairs}
         assert {"--quiet", "--resume"} <= set(args)
         assert given["episodes"] == "1800" and given["seeds"] == str(factor.seeds)
-        assert factor.seeds == (5 if factor is CHOSEN else 3)
+        assert factor.seeds >= 3  # the 3 seeds a factor; a once chosen one kept its 5
         assert given["ego_drl_styles"] == "" and given["name"] == study_name("quick3x", factor)
         changed = {k for k in base if given[k] != base[k]}
         assert changed == {k for k, _ in factor.options}
         assert len(changed) == (0 if factor.name == "base" else 1)
+    assert CHOSEN.seeds == 5
     if CHOSEN not in FACTORS:  # a combination: more than one change
         assert len(CHOSEN.options) > 1
 

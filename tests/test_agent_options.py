@@ -1,5 +1,6 @@
 """The agent options the ablation varies: what the replay buffer stores, how the best model is
-chosen, a fixed temperature, the state with the leader's lags and the actor acting in Delta a.
+chosen, a fixed temperature, the state with the leader's lags, the actor acting in Delta a and the
+residual actor.
 Each against hand-computed values or the invariant it promises."""
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from aa_viz.control.env import (
     OBS_NAMES,
     BatchedCarFollowingEnv,
     action_bound,
+    action_origin,
     actor_action,
     commanded_acceleration,
     obs_names,
@@ -24,6 +26,7 @@ from aa_viz.control.env import (
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.trainer import (
     Trainer,
+    evaluate_policy,
     mean_rmse,
     recovered_steps,
     selection_score,
@@ -180,12 +183,41 @@ def test_a_lag_state_agent_trains_saves_and_loads_with_ten_inputs(tmp_path):
 def test_a_delta_action_is_added_to_the_previous_acceleration():
     prev, delta = torch.tensor([0.5, -1.0, 3.9]), torch.tensor([0.2, -0.24, 0.1])
     cfg = EnvConfig(action_space="delta")
-    assert commanded_acceleration(delta, prev, cfg).tolist() == pytest.approx([0.7, -1.24, 4.0])
-    assert actor_action(torch.tensor([0.7, -1.24, 4.0]), prev, cfg).tolist() == pytest.approx(
+    origin = action_origin({"prev_action": prev}, HeadwaySeeker(), cfg)
+    assert torch.equal(origin, prev)
+    assert commanded_acceleration(delta, origin).tolist() == pytest.approx([0.7, -1.24, 4.0])
+    assert actor_action(torch.tensor([0.7, -1.24, 4.0]), origin).tolist() == pytest.approx(
         delta.tolist()
     )
-    assert torch.equal(commanded_acceleration(delta, prev, EnvConfig()), delta)
+    zero = action_origin({"prev_action": prev}, HeadwaySeeker(), EnvConfig())
+    assert torch.equal(commanded_acceleration(delta, zero), delta)
     assert action_bound(cfg) == 0.24 and action_bound(EnvConfig()) == 4.0
+
+
+def residual_state(headway: list[float], lead_v: list[float], ego_v: list[float]) -> dict:
+    n = len(headway)
+    state = {name: torch.zeros(n, dtype=torch.float64) for name in (*LEAD_LAGS, "lead_a")}
+    state["lead_v_lag1"] = state["lead_v_lag2"] = torch.tensor(lead_v, dtype=torch.float64)
+    return state | {
+        "headway": torch.tensor(headway, dtype=torch.float64),
+        "lead_v": torch.tensor(lead_v, dtype=torch.float64),
+        "ego_v": torch.tensor(ego_v, dtype=torch.float64),
+        "prev_action": torch.tensor([0.3, -0.2], dtype=torch.float64),
+    }
+
+
+def test_a_residual_action_is_added_to_the_regressors_acceleration():
+    # HeadwaySeeker: a = (headway - 1.5) + 0.5 (lead_v - ego_v): 0.5 + 0.5 * 2 = 1.5 and
+    # -1.0 + 0.5 * -4 = -3.0
+    state = residual_state([2.0, 0.5], [22.0, 16.0], [20.0, 20.0])
+    cfg = EnvConfig(action_space="residual")
+    origin = action_origin(state, HeadwaySeeker(), cfg)
+    assert origin.tolist() == pytest.approx([1.5, -3.0])
+    assert commanded_acceleration(torch.tensor([-0.5, 1.0]), origin).tolist() == pytest.approx(
+        [1.0, -2.0]
+    )
+    assert actor_action(torch.tensor([1.5, -3.0]), origin).tolist() == pytest.approx([0.0, 0.0])
+    assert action_bound(cfg) == 4.0
 
 
 @pytest.mark.parametrize("stored", ["proposed", "executed"])
@@ -232,5 +264,19 @@ def test_a_delta_agent_trains_saves_and_drives_within_the_limit(tmp_path):
         "rel_v": torch.tensor([-2.0, 0.0, 1.0], dtype=torch.float64),
         "prev_action": prev,
     }
-    accel = agent_controller(agent, env)(state)
+    accel = agent_controller(agent, env, HeadwaySeeker())(state)
     assert bool(((accel - prev).abs() <= env.max_delta_a + 1e-6).all())
+
+
+def test_a_residual_agent_acting_zero_scores_zero_error_to_its_regressor():
+    # a change limit wider than the range never binds, so the ego drives exactly a_pred
+    env_cfg = EnvConfig(action_space="residual", max_delta_a=8.0)
+    traces = batch_traces(following(n_traces=3, steps=40, headway0=1.2))
+    agent = SACLagrangian(SMALL_SAC, env_cfg)
+    with torch.no_grad():
+        agent.actor.head.weight.zero_()
+        agent.actor.head.bias.zero_()
+    env = BatchedCarFollowingEnv(traces, HeadwaySeeker(), traces.n, env_cfg)
+    metrics = evaluate_policy(agent, env)
+    assert metrics["rmse_to_regressor"] == 0.0
+    assert evaluate_policy(SACLagrangian(SMALL_SAC, env_cfg), env)["rmse_to_regressor"] > 0.0

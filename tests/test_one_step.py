@@ -36,6 +36,7 @@ def env_trajectory(traces, controller, limit: float) -> dict[str, list[torch.Ten
 
 
 LAGS = EnvConfig(agent_state="eq7_lead_lags")
+RESIDUAL = EnvConfig(action_space="residual")
 
 
 def agent(cfg: EnvConfig = CFG) -> SACLagrangian:
@@ -46,8 +47,15 @@ def agent(cfg: EnvConfig = CFG) -> SACLagrangian:
 CONTROLLERS = {
     "regressor": (lambda: dnn_controller(HeadwaySeeker(target_headway=1.2)), None),
     "idm": (lambda: idm_controller(IDM_PRESETS["aggressive"]), None),
-    "agent": (lambda: agent_controller(agent(), CFG), CFG.max_delta_a),
-    "agent_lead_lags": (lambda: agent_controller(agent(LAGS), LAGS), CFG.max_delta_a),
+    "agent": (lambda: agent_controller(agent(), CFG, HeadwaySeeker()), CFG.max_delta_a),
+    "agent_lead_lags": (
+        lambda: agent_controller(agent(LAGS), LAGS, HeadwaySeeker()),
+        CFG.max_delta_a,
+    ),
+    "agent_residual": (
+        lambda: agent_controller(agent(RESIDUAL), RESIDUAL, HeadwaySeeker()),
+        CFG.max_delta_a,
+    ),
 }
 
 
@@ -88,3 +96,16 @@ def test_limit_action_clips_range_then_rate_then_reversing():
     torch.testing.assert_close(a, torch.tensor([0.24, -0.24, 3.66]))
     stop = limit_action(torch.tensor([-4.0]), torch.tensor([-4.0]), torch.tensor([0.1]), CFG, 0.08)
     torch.testing.assert_close(stop, torch.tensor([-1.25]))  # speed stays >= 0 within the step
+
+
+def test_a_residual_agent_acting_zero_drives_as_its_regressor():
+    traces = batch_traces(following(n_traces=3, steps=50, headway0=0.8))
+    still = agent(RESIDUAL)
+    with torch.no_grad():
+        still.actor.head.weight.zero_()
+        still.actor.head.bias.zero_()  # greedy action a_bound tanh(0) = 0
+    own = drive(
+        traces, agent_controller(still, RESIDUAL, HeadwaySeeker()), CFG.dt, CFG, delta_limit=0.24
+    )
+    regressor = drive(traces, dnn_controller(HeadwaySeeker()), CFG.dt, CFG, delta_limit=0.24)
+    torch.testing.assert_close(own["ego_a"], regressor["ego_a"], rtol=0, atol=0)

@@ -357,6 +357,8 @@ def test_adaptive_with_one_agent_for_every_style_drives_as_that_agent(trained_ru
     run = Run.open(shutil.copytree(trained_run.path, tmp_path / "run"))
     for style in ("aggressive", "conservative"):
         shutil.copytree(run.path / "agents" / "normal", run.path / "agents" / style)
+        for model in (run.path / "models").glob("dnn_normal.*"):  # each agent's own regressor
+            shutil.copy(model, model.with_name(model.name.replace("normal", style)))
     table = evaluate_controllers(run, ("normal",))
     cdrl, adaptive = (
         table.filter(pl.col("controller") == c).sort("trace_id") for c in ("cdrl", "adaptive")

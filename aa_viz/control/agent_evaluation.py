@@ -24,7 +24,12 @@ from aa_viz.control.adaptive import (
 from aa_viz.control.agent_files import load_best_state
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.device import resolve_device
-from aa_viz.control.env import agent_reward_config, agent_state, commanded_acceleration
+from aa_viz.control.env import (
+    action_origin,
+    agent_reward_config,
+    agent_state,
+    commanded_acceleration,
+)
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.style_data import load_regressor, style_batches
 from aa_viz.control.trainer import BEST
@@ -100,16 +105,18 @@ def load_best(path: Path, device: str = "auto") -> tuple[SACLagrangian, float] |
     return agent, float(state["lambda"])
 
 
-def agent_controller(agent: SACLagrangian, env: EnvConfig) -> Controller:
+def agent_controller(agent: SACLagrangian, env: EnvConfig, regressor: nn.Module) -> Controller:
     """The agent's greedy policy as a closed-loop controller: its state (aa_viz.control.env.
     agent_state, as in training) from the rollout's, psi at its own threshold omega + cost_margin.
-    The action-change limit is the step's (drive with delta_limit=env.max_delta_a); an agent
-    acting in Delta a (EnvConfig.action_space "delta") adds its action to the previous one."""
+    The action-change limit is the step's (drive with delta_limit=env.max_delta_a); the action is
+    added to its origin (aa_viz.control.env.action_origin: the previous acceleration for an agent
+    acting in Delta a, its style's `regressor`'s for a residual one)."""
     reward_cfg = agent_reward_config(env)
 
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
         obs = agent_state(s, cost(s["headway"], reward_cfg), env)
-        return commanded_acceleration(agent.act(obs, deterministic=True), s["prev_action"], env)
+        origin = action_origin(s, regressor, env)
+        return commanded_acceleration(agent.act(obs, deterministic=True), origin)
 
     return act
 
@@ -229,7 +236,7 @@ def rollout_agent(
     env = agent.env_cfg
     rollout = simulate(
         batch,
-        agent_controller(agent, env),
+        agent_controller(agent, env, regressor),
         env.dt,
         style,
         controller,
@@ -319,7 +326,10 @@ def rollout_adaptive(
             "train one seed's agents with one environment (aa-viz train-agents RUN)",
         )
     env = loaded[0][0].env_cfg
-    agents = {s: agent_controller(a, a.env_cfg) for s, (a, _) in zip(STYLES, loaded, strict=True)}
+    agents = {
+        s: agent_controller(a, a.env_cfg, load_regressor(run, s))
+        for s, (a, _) in zip(STYLES, loaded, strict=True)
+    }
     controller = adaptive_controller(agents, identified_steps(identification, batch))
     return simulate(
         batch, controller, env.dt, style, ADAPTIVE, regressor, env, delta_limit=env.max_delta_a

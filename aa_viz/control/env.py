@@ -63,23 +63,34 @@ def agent_state(s: dict[str, torch.Tensor], psi: torch.Tensor, cfg: EnvConfig) -
 
 
 def action_bound(cfg: EnvConfig) -> float:
-    """The actor's outputs lie in [-bound, bound]: a_max [m/s^2] for EnvConfig.action_space
-    "acceleration" (a_min = -a_max), max_delta_a [m/s^2 per step] for "delta"."""
+    """The actor's outputs lie in [-bound, bound]: max_delta_a [m/s^2 per step] for
+    EnvConfig.action_space "delta", a_max [m/s^2] for "acceleration" (a_min = -a_max) and
+    "residual"."""
     return cfg.max_delta_a if cfg.action_space == "delta" else cfg.a_max
 
 
-def commanded_acceleration(
-    action: torch.Tensor, prev_a: torch.Tensor, cfg: EnvConfig
-) -> torch.Tensor:
-    """The acceleration [m/s^2] an actor's `action` asks for, given the previous acceleration
-    `prev_a`: the action itself ("acceleration") or prev_a + action ("delta")."""
-    return prev_a + action if cfg.action_space == "delta" else action
+def action_origin(s: dict[str, torch.Tensor], regressor: nn.Module, cfg: EnvConfig) -> torch.Tensor:
+    """[m/s^2] what the actor's action is added to in the controller state `s`
+    (aa_viz.driving.drive's STATE_KEYS, headway capped): 0 for EnvConfig.action_space
+    "acceleration", the previous acceleration for "delta", the style's `regressor`'s a_pred at `s`
+    for "residual"."""
+    if cfg.action_space == "delta":
+        return s["prev_action"]
+    if cfg.action_space == "residual":
+        return predict(regressor, s).to(torch.float64)
+    return torch.zeros_like(s["prev_action"])
 
 
-def actor_action(accel: torch.Tensor, prev_a: torch.Tensor, cfg: EnvConfig) -> torch.Tensor:
-    """The actor's action that asks for the acceleration `accel` [m/s^2] after `prev_a`: the
+def commanded_acceleration(action: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
+    """The acceleration [m/s^2] an actor's `action` asks for, added to its `origin`
+    (action_origin)."""
+    return origin + action
+
+
+def actor_action(accel: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
+    """The actor's action that asks for the acceleration `accel` [m/s^2] from `origin`: the
     inverse of commanded_acceleration (what the buffer stores of an executed action)."""
-    return accel - prev_a if cfg.action_space == "delta" else accel
+    return accel - origin
 
 
 def agent_reward_config(cfg: EnvConfig) -> RewardConfig:
@@ -211,6 +222,11 @@ class BatchedCarFollowingEnv:
             "prev_action": self.prev_a,
             "step": self.k.to(torch.float64),
         }
+
+    def action_origin(self) -> torch.Tensor:
+        """What the actor's action is added to in every slot (action_origin at
+        controller_state)."""
+        return action_origin(self.controller_state(), self.regressor, self.cfg)
 
     def reset(
         self, which: torch.Tensor | None = None, traces: torch.Tensor | None = None

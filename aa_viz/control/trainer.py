@@ -75,7 +75,7 @@ def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[s
     env.limit = env.cfg.max_delta_a
 
     def policy(obs: torch.Tensor) -> torch.Tensor:
-        return commanded_acceleration(agent.act(obs, deterministic=True), env.prev_a, env.cfg)
+        return commanded_acceleration(agent.act(obs, deterministic=True), env.action_origin())
 
     out = run_episodes(env, policy, torch.arange(env.n))
     mask = out["mask"]
@@ -182,9 +182,9 @@ class Trainer:
         else:
             bound = self.agent.a_bound
             action = -bound + 2 * bound * torch.rand(env.n, dtype=torch.float64, device=self.device)
-        prev_a = env.prev_a
-        res = env.step(commanded_acceleration(action, prev_a, self.env_cfg))
-        executed = actor_action(res.info["accel"], prev_a, self.env_cfg)
+        origin = env.action_origin()
+        res = env.step(commanded_acceleration(action, origin))
+        executed = actor_action(res.info["accel"], origin)
         self.buffer.add(
             obs=self.obs,
             action=executed if cfg.stored_action == "executed" else action,

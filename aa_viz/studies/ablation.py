@@ -70,8 +70,7 @@ FACTORS = (
     ),
     Factor(
         "selection-rmse",
-        "best model by validation after-recovery RMSE (safe ones first), not by return; the "
-        "quick profile's choice",
+        "best model by validation after-recovery RMSE (safe ones first), not by return",
         (("selection", "rmse"),),
         seeds=5,
     ),
@@ -86,6 +85,11 @@ FACTORS = (
         (("action_space", "delta"),),
     ),
     Factor(
+        "action_space-residual",
+        "the actor outputs a correction added to the regressor's acceleration (residual RL)",
+        (("action_space", "residual"),),
+    ),
+    Factor(
         "agent_state-eq7_lead_lags",
         "state of Eq. 7 plus the leader's a and v at t - dt and t - 2 dt",
         (("agent_state", "eq7_lead_lags"),),
@@ -93,10 +97,15 @@ FACTORS = (
 )
 """One factor at a time from the quick profile as it was before the ablation (`base`)."""
 
-CHOSEN = next(f for f in FACTORS if f.name == "selection-rmse")
-"""The combination the quick profile now uses, the best of the factors: best model by
-after-recovery RMSE alone (no other factor helped), so its study is that factor's, with the 5
-seeds on which the targets are judged (`study_targets`)."""
+CHOSEN = Factor(
+    "residual-selection-rmse",
+    "residual actor and best model by validation after-recovery RMSE; the quick profile's choice",
+    (("action_space", "residual"), ("selection", "rmse")),
+    seeds=5,
+)
+"""The combination the quick profile now uses, the two factors that helped: the residual actor
+and the best model by after-recovery RMSE, with the 5 seeds on which the targets are judged
+(`study_targets`)."""
 
 STUDIES = FACTORS if CHOSEN in FACTORS else (*FACTORS, CHOSEN)
 """Every study of the ablation, in the table's order."""
