@@ -572,15 +572,18 @@ class EnvConfig:
     "eq7_lead_lags" adds the leader's acceleration and speed at t - dt and t - 2 dt, the
     regressor's own lag inputs (Table I), so the actor sees what the model it imitates sees. Not
     in the paper; docs/sections/agents.md has the ablation."""
-    action_space: Literal["acceleration", "delta", "residual"] = "acceleration"
+    action_space: Literal["acceleration", "delta", "residual", "shielded_residual"] = "acceleration"
     """what the actor outputs: "acceleration", the acceleration itself in [a_min, a_max] (Sec.
     III-C), limited to the previous one +- the curriculum's change limit; "delta", the change
     Delta a in [-max_delta_a, max_delta_a] added to the previous acceleration, so that every
     action it can take is one the step executes (the curriculum's limit never binds);
     "residual", a correction in [a_min, a_max] added to the style's regressor's a_pred at the
     state (residual RL, Johannink et al. 2019): a zero action imitates the regressor exactly, and
-    the agent learns where to depart from it. Not in the paper; docs/sections/agents.md has the
-    ablation."""
+    the agent learns where to depart from it; "shielded_residual", the same correction added to
+    the style's shielded regressor's acceleration (aa_viz.predictors.shield, the shielded_dnn
+    controller, fitted on training traces only): a zero action drives as shielded_dnn, and the
+    agent learns where the shield brakes more than it must and where the regressor alone would
+    be unsafe. Not in the paper; docs/sections/agents.md has the ablation."""
 
     def __post_init__(self) -> None:
         check_types(self)

@@ -15,7 +15,9 @@ from aa_viz.control.agent_evaluation import EVAL_COLUMNS
 from aa_viz.studies.ablation import (
     BASE,
     CHOSEN,
+    COMBINATIONS,
     FACTORS,
+    STUDIES,
     ablation_tables,
     markdown,
     study_arguments,
@@ -41,15 +43,16 @@ def test_every_study_pins_the_base_and_changes_one_setting():
         changed = {k for k in base if given[k] != base[k]}
         assert changed == {k for k, _ in factor.options}
         assert len(changed) == (0 if factor.name == "base" else 1)
-    assert CHOSEN.seeds == 5
-    if CHOSEN not in FACTORS:  # a combination: more than one change
-        assert len(CHOSEN.options) > 1
+    for combination in COMBINATIONS:
+        assert combination.seeds == 5 and len(combination.options) > 1
+        assert combination.name not in {f.name for f in FACTORS}
+    assert CHOSEN in STUDIES and CHOSEN.seeds == 5
 
 
 def test_the_study_options_exist_and_parse():
     from aa_viz.cli import build_parser
 
-    for factor in FACTORS:
+    for factor in STUDIES:
         parsed = build_parser().parse_args(study_arguments(Path("r"), "quick", factor))
         assert parsed.run == Path("r") or str(parsed.run) == "r"
 

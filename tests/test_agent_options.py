@@ -22,6 +22,7 @@ from aa_viz.control.env import (
     actor_action,
     commanded_acceleration,
     obs_names,
+    run_episodes,
 )
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.trainer import (
@@ -33,6 +34,9 @@ from aa_viz.control.trainer import (
     train_agent,
 )
 from aa_viz.data.batches import batch_traces
+from aa_viz.driving.drive import drive, predict
+from aa_viz.errors import OptionError
+from aa_viz.predictors.shield import ShieldParams, shield_controller
 
 SMALL_SAC = SACConfig(actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=0)
 # The action-change limit is on from the first step, so a random action is mostly cut by it.
@@ -180,16 +184,20 @@ def test_a_lag_state_agent_trains_saves_and_loads_with_ten_inputs(tmp_path):
     assert agent.actor.trunk[0].in_features == 10
 
 
+def no_a_pred() -> torch.Tensor:
+    raise AssertionError("this action space must not ask the regressor")
+
+
 def test_a_delta_action_is_added_to_the_previous_acceleration():
     prev, delta = torch.tensor([0.5, -1.0, 3.9]), torch.tensor([0.2, -0.24, 0.1])
     cfg = EnvConfig(action_space="delta")
-    origin = action_origin({"prev_action": prev}, HeadwaySeeker(), cfg)
+    origin = action_origin({"prev_action": prev}, cfg, no_a_pred)
     assert torch.equal(origin, prev)
     assert commanded_acceleration(delta, origin).tolist() == pytest.approx([0.7, -1.24, 4.0])
     assert actor_action(torch.tensor([0.7, -1.24, 4.0]), origin).tolist() == pytest.approx(
         delta.tolist()
     )
-    zero = action_origin({"prev_action": prev}, HeadwaySeeker(), EnvConfig())
+    zero = action_origin({"prev_action": prev}, EnvConfig(), no_a_pred)
     assert torch.equal(commanded_acceleration(delta, zero), delta)
     assert action_bound(cfg) == 0.24 and action_bound(EnvConfig()) == 4.0
 
@@ -200,6 +208,10 @@ def residual_state(headway: list[float], lead_v: list[float], ego_v: list[float]
     state["lead_v_lag1"] = state["lead_v_lag2"] = torch.tensor(lead_v, dtype=torch.float64)
     return state | {
         "headway": torch.tensor(headway, dtype=torch.float64),
+        "gap": torch.tensor(headway, dtype=torch.float64)
+        * torch.tensor(ego_v, dtype=torch.float64),
+        "rel_v": torch.tensor(lead_v, dtype=torch.float64)
+        - torch.tensor(ego_v, dtype=torch.float64),
         "lead_v": torch.tensor(lead_v, dtype=torch.float64),
         "ego_v": torch.tensor(ego_v, dtype=torch.float64),
         "prev_action": torch.tensor([0.3, -0.2], dtype=torch.float64),
@@ -211,13 +223,29 @@ def test_a_residual_action_is_added_to_the_regressors_acceleration():
     # -1.0 + 0.5 * -4 = -3.0
     state = residual_state([2.0, 0.5], [22.0, 16.0], [20.0, 20.0])
     cfg = EnvConfig(action_space="residual")
-    origin = action_origin(state, HeadwaySeeker(), cfg)
+    origin = action_origin(state, cfg, lambda: predict(HeadwaySeeker(), state))
     assert origin.tolist() == pytest.approx([1.5, -3.0])
     assert commanded_acceleration(torch.tensor([-0.5, 1.0]), origin).tolist() == pytest.approx(
         [1.0, -2.0]
     )
     assert actor_action(torch.tensor([1.5, -3.0]), origin).tolist() == pytest.approx([0.0, 0.0])
     assert action_bound(cfg) == 4.0
+
+
+def test_a_shielded_residual_action_is_added_to_the_shielded_regressors_acceleration():
+    # gaps 40 m and 10 m at 20 m/s, the leader 2 m/s faster / 4 m/s slower, lead_a 0, dt 0.08,
+    # omega 1 s, decay 0.02: bound = (0.02 (gap - 20) + rel_v 0.08) / (0.08 + 0.0032)
+    # = (0.4 + 0.16) / 0.0832 = 6.73 above a_pred 1.5, and (-0.2 - 0.32) / 0.0832 = -6.25
+    state = residual_state([2.0, 0.5], [22.0, 16.0], [20.0, 20.0])
+    cfg = EnvConfig(action_space="shielded_residual")
+    shield = ShieldParams(omega=1.0, decay=0.02)
+    origin = action_origin(state, cfg, lambda: predict(HeadwaySeeker(), state), shield)
+    assert origin.tolist() == pytest.approx([1.5, -6.25])
+    assert commanded_acceleration(torch.tensor([0.5, 1.0]), origin).tolist() == pytest.approx(
+        [2.0, -5.25]
+    )
+    with pytest.raises(OptionError, match="action-space"):
+        action_origin(state, cfg, lambda: predict(HeadwaySeeker(), state))
 
 
 @pytest.mark.parametrize("stored", ["proposed", "executed"])
@@ -280,3 +308,20 @@ def test_a_residual_agent_acting_zero_scores_zero_error_to_its_regressor():
     metrics = evaluate_policy(agent, env)
     assert metrics["rmse_to_regressor"] == 0.0
     assert evaluate_policy(SACLagrangian(SMALL_SAC, env_cfg), env)["rmse_to_regressor"] > 0.0
+
+
+def test_the_environments_shielded_origin_drives_as_the_shielded_regressor():
+    # training and validation step the environment from env.action_origin: a zero action there
+    # must drive exactly as the shielded_dnn controller in drive()
+    env_cfg = EnvConfig(action_space="shielded_residual", max_delta_a=8.0)
+    shield = ShieldParams(omega=1.3, decay=0.1)
+    traces = batch_traces(following(n_traces=3, steps=40, headway0=1.2))
+    env = BatchedCarFollowingEnv(traces, HeadwaySeeker(), traces.n, env_cfg, shield=shield)
+    out = run_episodes(env, lambda obs: env.action_origin(), torch.arange(traces.n))
+    shielded = drive(
+        traces, shield_controller(HeadwaySeeker(), shield, env_cfg.dt), env_cfg.dt, env_cfg
+    )
+    for i in range(traces.n):
+        n = int(out["mask"][i].sum())
+        torch.testing.assert_close(out["accel"][i, :n], shielded["ego_a"][i, :n], rtol=0, atol=0)
+    assert bool((out["accel"] < out["a_pred"] - 1e-9).any())  # the shield braked somewhere

@@ -17,6 +17,7 @@ from aa_viz.driving.drive import drive
 from aa_viz.driving.step import limit_action
 from aa_viz.predictors.controllers import dnn_controller, idm_controller
 from aa_viz.predictors.idm import IDM_PRESETS
+from aa_viz.predictors.shield import ShieldParams, shield_controller
 
 CFG = EnvConfig()
 
@@ -37,6 +38,8 @@ def env_trajectory(traces, controller, limit: float) -> dict[str, list[torch.Ten
 
 LAGS = EnvConfig(agent_state="eq7_lead_lags")
 RESIDUAL = EnvConfig(action_space="residual")
+SHIELDED = EnvConfig(action_space="shielded_residual")
+SHIELD = ShieldParams(omega=1.3, decay=0.1)
 
 
 def agent(cfg: EnvConfig = CFG) -> SACLagrangian:
@@ -54,6 +57,10 @@ CONTROLLERS = {
     ),
     "agent_residual": (
         lambda: agent_controller(agent(RESIDUAL), RESIDUAL, HeadwaySeeker()),
+        CFG.max_delta_a,
+    ),
+    "agent_shielded_residual": (
+        lambda: agent_controller(agent(SHIELDED), SHIELDED, HeadwaySeeker(), SHIELD),
         CFG.max_delta_a,
     ),
 }
@@ -109,3 +116,18 @@ def test_a_residual_agent_acting_zero_drives_as_its_regressor():
     )
     regressor = drive(traces, dnn_controller(HeadwaySeeker()), CFG.dt, CFG, delta_limit=0.24)
     torch.testing.assert_close(own["ego_a"], regressor["ego_a"], rtol=0, atol=0)
+
+
+def test_a_shielded_residual_agent_acting_zero_drives_as_the_shielded_regressor():
+    traces = batch_traces(following(n_traces=3, steps=50, headway0=0.8))
+    still = agent(SHIELDED)
+    with torch.no_grad():
+        still.actor.head.weight.zero_()
+        still.actor.head.bias.zero_()
+    controller = agent_controller(still, SHIELDED, HeadwaySeeker(), SHIELD)
+    own = drive(traces, controller, CFG.dt, CFG, delta_limit=0.24)
+    shielded = shield_controller(HeadwaySeeker(), SHIELD, CFG.dt)
+    shield = drive(traces, shielded, CFG.dt, CFG, delta_limit=0.24)
+    torch.testing.assert_close(own["ego_a"], shield["ego_a"], rtol=0, atol=0)
+    regressor = drive(traces, dnn_controller(HeadwaySeeker()), CFG.dt, CFG, delta_limit=0.24)
+    assert not torch.equal(own["ego_a"], regressor["ego_a"])  # the shield acted

@@ -31,15 +31,16 @@ from aa_viz.control.env import (
     commanded_acceleration,
 )
 from aa_viz.control.sac import SACLagrangian
-from aa_viz.control.style_data import load_regressor, style_batches
+from aa_viz.control.style_data import load_regressor, load_style_shield, style_batches
 from aa_viz.control.trainer import BEST
 from aa_viz.data.batches import TraceBatch
-from aa_viz.driving.drive import FEATURES, Controller
+from aa_viz.driving.drive import FEATURES, Controller, predict
 from aa_viz.driving.rewards import RewardConfig, cost
 from aa_viz.driving.rollout import simulate
 from aa_viz.errors import ModelFileError
 from aa_viz.predictors.evaluation import evaluate_predictors
 from aa_viz.predictors.model_files import config_from_json
+from aa_viz.predictors.shield import ShieldParams
 from aa_viz.runs import Run
 from aa_viz.styles.identification_eval import evaluate_identifiers
 from aa_viz.styles.online import identify_by_rules
@@ -105,17 +106,23 @@ def load_best(path: Path, device: str = "auto") -> tuple[SACLagrangian, float] |
     return agent, float(state["lambda"])
 
 
-def agent_controller(agent: SACLagrangian, env: EnvConfig, regressor: nn.Module) -> Controller:
+def agent_controller(
+    agent: SACLagrangian,
+    env: EnvConfig,
+    regressor: nn.Module,
+    shield: ShieldParams | None = None,
+) -> Controller:
     """The agent's greedy policy as a closed-loop controller: its state (aa_viz.control.env.
     agent_state, as in training) from the rollout's, psi at its own threshold omega + cost_margin.
     The action-change limit is the step's (drive with delta_limit=env.max_delta_a); the action is
     added to its origin (aa_viz.control.env.action_origin: the previous acceleration for an agent
-    acting in Delta a, its style's `regressor`'s for a residual one)."""
+    acting in Delta a, its style's `regressor`'s a_pred for a residual one, that through its
+    style's `shield` for a shielded residual one)."""
     reward_cfg = agent_reward_config(env)
 
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
         obs = agent_state(s, cost(s["headway"], reward_cfg), env)
-        origin = action_origin(s, regressor, env)
+        origin = action_origin(s, env, lambda: predict(regressor, s), shield)
         return commanded_acceleration(agent.act(obs, deterministic=True), origin)
 
     return act
@@ -207,11 +214,13 @@ def score_agent(
     following: pl.DataFrame,
     regressor: nn.Module,
     device: str = "auto",
+    shield: ShieldParams | None = None,
 ) -> tuple[pl.DataFrame, pl.DataFrame] | None:
     """(rollout rows, EVAL_COLUMNS rows) of the best model at `best` on the traces of `batch`
     (`following`: their rows), or None when there is no model: what `evaluate` reports for every
-    agent seed and a study for every cell. The agent's networks run on `device`."""
-    result = rollout_agent(best, style, controller, batch, regressor, device)
+    agent seed and a study for every cell. The agent's networks run on `device`; `shield` is the
+    style's (agent_controller)."""
+    result = rollout_agent(best, style, controller, batch, regressor, device, shield)
     if result is None:
         return None
     rollout, lam = result
@@ -226,9 +235,11 @@ def rollout_agent(
     batch: TraceBatch,
     regressor: nn.Module,
     device: str = "auto",
+    shield: ShieldParams | None = None,
 ) -> tuple[pl.DataFrame, float] | None:
     """(rollout rows, lambda) of the best model at `best` on `batch`, or None when there is none.
-    The agent drives through the one step of aa_viz.driving.step with its action-change limit."""
+    The agent drives through the one step of aa_viz.driving.step with its action-change limit;
+    `shield` is the style's (agent_controller)."""
     loaded = load_best(best, device)
     if loaded is None:
         return None
@@ -236,7 +247,7 @@ def rollout_agent(
     env = agent.env_cfg
     rollout = simulate(
         batch,
-        agent_controller(agent, env, regressor),
+        agent_controller(agent, env, regressor, shield),
         env.dt,
         style,
         controller,
@@ -270,6 +281,7 @@ def evaluate_controllers(
         ids = list(test.trace_ids)
         following = run.scan("following").filter(pl.col("trace_id").is_in(ids)).collect()
         regressor = load_regressor(run, style)
+        shield = load_style_shield(run, style)
         base = kept.filter(pl.col("style") == style)
         if base.height:
             metrics.append(trace_metrics(base, following, _a_pred(base, following, regressor)))
@@ -277,7 +289,7 @@ def evaluate_controllers(
             for i, seed in enumerate(trained_seeds(run, style, controller)):
                 best = agent_folder(run, style, controller, seed) / BEST
                 result = score_agent(
-                    best, style, controller, seed, test, following, regressor, device
+                    best, style, controller, seed, test, following, regressor, device, shield
                 )
                 if result is None:
                     continue
@@ -327,7 +339,7 @@ def rollout_adaptive(
         )
     env = loaded[0][0].env_cfg
     agents = {
-        s: agent_controller(a, a.env_cfg, load_regressor(run, s))
+        s: agent_controller(a, a.env_cfg, load_regressor(run, s), load_style_shield(run, s))
         for s, (a, _) in zip(STYLES, loaded, strict=True)
     }
     controller = adaptive_controller(agents, identified_steps(identification, batch))

@@ -18,7 +18,7 @@ from aa_viz.data.batches import TraceBatch, batch_traces
 from aa_viz.data.cut_ins import cut_ins_from_run
 from aa_viz.driving.cut_in_metrics import CUT_IN_METRICS, cut_in_metrics
 from aa_viz.predictors.evaluation import closed_loop
-from aa_viz.predictors.style_predictors import load_predictors
+from aa_viz.predictors.style_predictors import StylePredictors, load_predictors
 from aa_viz.runs import Run
 from aa_viz.styles.online import identify_by_rules
 from data_adapters.schema import ROLLOUT
@@ -28,14 +28,17 @@ ONLINE = "online"
 identification, not by a style of its own."""
 
 
-def agent_rollouts(run: Run, style: str, batch: TraceBatch, dnn, device: str) -> list[pl.DataFrame]:
-    """ROLLOUT rows of the style's C-DRL and Ego_DRL agents (their first seed) on `batch`."""
+def agent_rollouts(
+    run: Run, style: str, batch: TraceBatch, preds: StylePredictors, device: str
+) -> list[pl.DataFrame]:
+    """ROLLOUT rows of the style's C-DRL and Ego_DRL agents (their first seed) on `batch`, with
+    the style's regressor and shield `preds`."""
     frames = []
     for controller in AGENTS:
         seeds = trained_seeds(run, style, controller)
         if seeds:
             best = agent_folder(run, style, controller, seeds[0]) / BEST
-            result = rollout_agent(best, style, controller, batch, dnn, device)
+            result = rollout_agent(best, style, controller, batch, preds.dnn, device, preds.shield)
             if result is not None:
                 frames.append(result[0])
     return frames
@@ -50,7 +53,7 @@ def cut_in_rollouts(
     for style in styles:
         preds = load_predictors(run, style)
         frames.append(closed_loop(batch, style, preds))
-        frames += agent_rollouts(run, style, batch, preds.dnn, device)
+        frames += agent_rollouts(run, style, batch, preds, device)
     seeds = trained_seeds(run, STYLES[0], "cdrl")
     if seeds:
         adaptive = rollout_adaptive(

@@ -5,6 +5,7 @@ One batched torch step serves N traces at once and the gymnasium env."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -14,10 +15,12 @@ from torch import nn
 
 from aa_viz.config import EnvConfig
 from aa_viz.data.batches import TraceBatch
-from aa_viz.driving.drive import FEATURES, leader_features, predict
+from aa_viz.driving.drive import leader_features, predict
 from aa_viz.driving.physics import gap, headway
 from aa_viz.driving.rewards import RewardConfig, comfort, cost, human_similarity
 from aa_viz.driving.step import advance, limit_action
+from aa_viz.errors import OptionError
+from aa_viz.predictors.shield import ShieldParams, shield_filter
 
 OBS_NAMES = ("lead_a", "headway", "ego_v", "rel_v", "prev_a", "psi")
 """State s(t) of Eq. 7: lead acceleration [m/s^2], headway theta [s], ego speed [m/s], relative
@@ -64,21 +67,41 @@ def agent_state(s: dict[str, torch.Tensor], psi: torch.Tensor, cfg: EnvConfig) -
 
 def action_bound(cfg: EnvConfig) -> float:
     """The actor's outputs lie in [-bound, bound]: max_delta_a [m/s^2 per step] for
-    EnvConfig.action_space "delta", a_max [m/s^2] for "acceleration" (a_min = -a_max) and
-    "residual"."""
+    EnvConfig.action_space "delta", a_max [m/s^2] for the others (a_min = -a_max)."""
     return cfg.max_delta_a if cfg.action_space == "delta" else cfg.a_max
 
 
-def action_origin(s: dict[str, torch.Tensor], regressor: nn.Module, cfg: EnvConfig) -> torch.Tensor:
+def needs_shield(cfg: EnvConfig) -> bool:
+    """Whether an agent under `cfg` acts on its style's shielded regressor (and so needs the
+    style's ShieldParams)."""
+    return cfg.action_space == "shielded_residual"
+
+
+def action_origin(
+    s: dict[str, torch.Tensor],
+    cfg: EnvConfig,
+    a_pred: Callable[[], torch.Tensor],
+    shield: ShieldParams | None = None,
+) -> torch.Tensor:
     """[m/s^2] what the actor's action is added to in the controller state `s`
-    (aa_viz.driving.drive's STATE_KEYS, headway capped): 0 for EnvConfig.action_space
-    "acceleration", the previous acceleration for "delta", the style's `regressor`'s a_pred at `s`
-    for "residual"."""
+    (aa_viz.driving.drive's STATE_KEYS, headway capped), by EnvConfig.action_space: 0 for
+    "acceleration", the previous acceleration for "delta", the style's regressor's a_pred at `s`
+    (`a_pred()`, asked for only here) for "residual", and that a_pred through the style's `shield`
+    (the shielded_dnn controller's acceleration) for "shielded_residual"."""
+    if cfg.action_space == "acceleration":
+        return torch.zeros_like(s["prev_action"])
     if cfg.action_space == "delta":
         return s["prev_action"]
+    pred = a_pred().to(torch.float64)
     if cfg.action_space == "residual":
-        return predict(regressor, s).to(torch.float64)
-    return torch.zeros_like(s["prev_action"])
+        return pred
+    if shield is None:
+        raise OptionError(
+            "--action-space",
+            "shielded_residual needs the style's shield parameters",
+            "run `aa-viz train-regressors RUN`, which fits models/shield_<style>.json",
+        )
+    return shield_filter(pred, s, shield.omega, shield.decay, cfg.dt)
 
 
 def commanded_acceleration(action: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
@@ -140,7 +163,10 @@ class BatchedCarFollowingEnv:
     collision). A cost or violation is *avoidable* (info["avoidable_cost"],
     info["avoidable_violation"]) once the episode has been at or above its threshold: a trace that
     starts too close must first recover, and the steps until then are costs the agent can shorten
-    but not avoid. A collision always counts.
+    but not avoid. A collision always counts. `shield` (the style's ShieldParams) is needed for
+    EnvConfig.action_space "shielded_residual" (action_origin).
+    The controller state and a_pred of the slots' current state are worked out once and kept
+    until the state changes (reset, step, load_state_dict).
     Every tensor lives on the device of `traces` (TraceBatch.to), and so must the regressor."""
 
     def __init__(
@@ -150,8 +176,12 @@ class BatchedCarFollowingEnv:
         n_envs: int,
         cfg: EnvConfig = EnvConfig(),
         reward_cfg: RewardConfig | None = None,
+        shield: ShieldParams | None = None,
     ) -> None:
         self.traces, self.regressor, self.n, self.cfg = traces, regressor.eval(), n_envs, cfg
+        self.shield = shield
+        self._state: dict[str, torch.Tensor] | None = None  # controller_state of the current state
+        self._a_pred: torch.Tensor | None = None  # a_pred at it
         self.leader = leader_features(traces, slice(None))  # lags missing at a trace's start filled
         self.reward_cfg = reward_cfg or agent_reward_config(cfg)
         self.violation_cfg = RewardConfig(omega=cfg.omega)  # what is reported: below omega itself
@@ -191,11 +221,15 @@ class BatchedCarFollowingEnv:
         }
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self._state_changed()
         for name, value in state.items():
             if name == "limit":
                 self.limit = float(value)
             else:
                 setattr(self, name, value.to(self.device, copy=True))
+
+    def _state_changed(self) -> None:
+        self._state, self._a_pred = None, None
 
     def _at(self, column: str, k: torch.Tensor | None = None) -> torch.Tensor:
         source = self.leader if column in self.leader else self.traces.data
@@ -211,10 +245,12 @@ class BatchedCarFollowingEnv:
 
     def controller_state(self) -> dict[str, torch.Tensor]:
         """The slots' state as aa_viz.driving.drive gives it to a controller (STATE_KEYS, headway
-        capped), so that any controller can drive the environment."""
+        capped), so that any controller can drive the environment. Not to be changed in place."""
+        if self._state is not None:
+            return self._state
         g, theta = self._headway(self.k, self.ego_x, self.ego_v)
         lead = {name: self._at(name) for name in self.leader}
-        return lead | {
+        self._state = lead | {
             "ego_v": self.ego_v,
             "gap": g,
             "rel_v": lead["lead_v"] - self.ego_v,
@@ -222,11 +258,14 @@ class BatchedCarFollowingEnv:
             "prev_action": self.prev_a,
             "step": self.k.to(torch.float64),
         }
+        return self._state
 
     def action_origin(self) -> torch.Tensor:
         """What the actor's action is added to in every slot (action_origin at
         controller_state)."""
-        return action_origin(self.controller_state(), self.regressor, self.cfg)
+        return action_origin(
+            self.controller_state(), self.cfg, self.predicted_acceleration, self.shield
+        )
 
     def reset(
         self, which: torch.Tensor | None = None, traces: torch.Tensor | None = None
@@ -236,6 +275,7 @@ class BatchedCarFollowingEnv:
         uniformly random traces, over a random window of cfg.episode_steps steps when that is > 0.
         Returns observe()."""
         device = self.device
+        self._state_changed()
         which = torch.ones(self.n, dtype=torch.bool, device=device) if which is None else which
         count = int(which.sum())
         start = torch.zeros(count, dtype=torch.long, device=device)
@@ -257,16 +297,17 @@ class BatchedCarFollowingEnv:
         self.recovered[which] = self.psi[which] == 0.0
         self.reached_omega[which] = cost(theta, self.violation_cfg)[which] == 0.0
         self.done[which] = False
+        self._state_changed()
         return self.observe()
 
     # --- dynamics ------------------------------------------------------------------------
     def predicted_acceleration(self) -> torch.Tensor:
         """a_pred [m/s^2] of the style's regressor at the ego's simulated state (lead features from
-        data)."""
-        _, theta = self._headway(self.k, self.ego_x, self.ego_v)
-        sim = {"ego_v": self.ego_v, "headway": theta.clamp(max=self.cfg.headway_cap)}
-        inputs = {f: sim[f] if f in sim else self._at(f) for f in FEATURES}
-        return predict(self.regressor, inputs).to(torch.float64).reshape(-1)
+        data), float64 [N]."""
+        if self._a_pred is None:
+            a_pred = predict(self.regressor, self.controller_state())
+            self._a_pred = a_pred.to(torch.float64).reshape(-1)
+        return self._a_pred
 
     def step(self, action: torch.Tensor) -> StepResult:
         """Apply accelerations `action` [N] through the one step of aa_viz.driving.step (limits
@@ -292,6 +333,7 @@ class BatchedCarFollowingEnv:
             keep(a, self.prev_a),
         )
         self.k, self.psi = keep(k, self.k), keep(c, self.psi)
+        self._state_changed()
         violation = torch.where(collided, 1.0, cost(theta, self.violation_cfg))
         avoidable = torch.where(self.recovered | collided, c, 0.0)
         avoidable_violation = torch.where(self.reached_omega | collided, violation, 0.0)
@@ -360,8 +402,9 @@ class CarFollowingEnv(gym.Env):
         regressor: nn.Module,
         cfg: EnvConfig = EnvConfig(),
         reward_cfg: RewardConfig | None = None,
+        shield: ShieldParams | None = None,
     ) -> None:
-        self.batched = BatchedCarFollowingEnv(traces, regressor, 1, cfg, reward_cfg)
+        self.batched = BatchedCarFollowingEnv(traces, regressor, 1, cfg, reward_cfg, shield)
         self.observation_space = gym.spaces.Box(
             -np.inf, np.inf, shape=(len(OBS_NAMES),), dtype=np.float64
         )

@@ -19,7 +19,8 @@ import polars as pl
 
 from aa_viz.config import STYLES, AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
-from aa_viz.control.style_data import load_regressor, style_batches
+from aa_viz.control.env import needs_shield
+from aa_viz.control.style_data import load_regressor, load_style_shield, style_batches
 from aa_viz.control.trainer import METRICS, train_agent
 from aa_viz.errors import OptionError
 from aa_viz.runs import Run
@@ -38,7 +39,8 @@ def train_style(
     position: int = 0,
 ) -> pl.DataFrame:
     """Train the `controller` agent of `style` with seed train_cfg.seed on the style's train traces
-    of `run` (validation on its val traces) with the style's regressor; returns its metrics with
+    of `run` (validation on its val traces) with the style's regressor (and shield, for
+    EnvConfig.action_space "shielded_residual"); returns its metrics with
     style, controller and seed columns."""
     batches = style_batches(run, style)
     seed = train_cfg.seed
@@ -56,6 +58,7 @@ def train_style(
         recorder=recorder,
         label=f"{controller} {style} seed {seed}",
         position=position,
+        shield=load_style_shield(run, style) if needs_shield(env_cfg) else None,
     )
     return metrics.with_columns(
         style=pl.lit(style), controller=pl.lit(controller), seed=pl.lit(seed, pl.Int64)

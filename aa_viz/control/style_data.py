@@ -7,6 +7,7 @@ from torch import nn
 
 from aa_viz.data import splits
 from aa_viz.data.batches import TraceBatch, batch_traces
+from aa_viz.predictors.shield import ShieldParams
 from aa_viz.runs import Run
 
 
@@ -37,3 +38,11 @@ def load_regressor(run: Run, style: str) -> nn.Module:
     from aa_viz.predictors.regressor import Regressor
 
     return Regressor.load(run.path / "models" / f"dnn_{style}.safetensors")
+
+
+def load_style_shield(run: Run, style: str) -> ShieldParams:
+    """The style's shield parameters (aa_viz.predictors.style_predictors.style_shield): what an
+    agent with EnvConfig.action_space "shielded_residual" acts on."""
+    from aa_viz.predictors.style_predictors import style_shield
+
+    return style_shield(run, style, load_regressor(run, style))

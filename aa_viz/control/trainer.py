@@ -31,6 +31,7 @@ from aa_viz.control.env import (
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.data.batches import TraceBatch
 from aa_viz.errors import ModelFileError, OptionError
+from aa_viz.predictors.shield import ShieldParams
 from aa_viz.progress import Progress
 from aa_viz.runs import first_line
 from data_adapters.io import atomic_path
@@ -148,6 +149,7 @@ class Trainer:
         env_cfg: EnvConfig,
         train_cfg: AgentTrainingConfig,
         constrained: bool = True,
+        shield: ShieldParams | None = None,
     ) -> None:
         torch.manual_seed(train_cfg.seed)
         self.folder, self.sac_cfg, self.env_cfg, self.train_cfg = (
@@ -160,8 +162,12 @@ class Trainer:
         if device.type != "cpu":
             regressor = copy.deepcopy(regressor).to(device)
         self.agent = SACLagrangian(sac_cfg, env_cfg, constrained, device)
-        self.env = BatchedCarFollowingEnv(train.to(device), regressor, train_cfg.n_envs, env_cfg)
-        self.val_env = BatchedCarFollowingEnv(val.to(device), regressor, val.n, env_cfg)
+        self.env = BatchedCarFollowingEnv(
+            train.to(device), regressor, train_cfg.n_envs, env_cfg, shield=shield
+        )
+        self.val_env = BatchedCarFollowingEnv(
+            val.to(device), regressor, val.n, env_cfg, shield=shield
+        )
         self.buffer = ReplayBuffer(sac_cfg.buffer_size, len(obs_names(env_cfg)), device)
         self.loop = Loop(next_eval=train_cfg.eval_every, next_checkpoint=train_cfg.checkpoint_every)
         self.obs = self.env.reset()
@@ -452,15 +458,19 @@ def train_agent(
     label: str = "",
     position: int = 0,
     segment: bool = False,
+    shield: ShieldParams | None = None,
 ) -> pl.DataFrame:
     """Train one agent into `folder` (checkpoint.*, best.*, training_metrics.parquet); returns its
     metrics.
 
     `resume` continues from folder's checkpoint when there is one (else starts afresh); `segment`
-    stops after the next checkpoint (Trainer.run)."""
+    stops after the next checkpoint (Trainer.run); `shield` is the style's shield parameters, needed
+    by EnvConfig.action_space "shielded_residual"."""
     folder.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(train_cfg.torch_threads)
-    trainer = Trainer(train, val, regressor, folder, sac_cfg, env_cfg, train_cfg, constrained)
+    trainer = Trainer(
+        train, val, regressor, folder, sac_cfg, env_cfg, train_cfg, constrained, shield
+    )
     if resume and (folder / f"{CHECKPOINT}.json").is_file():
         trainer.restore()
     return trainer.run(progress, recorder, label, position, segment)

@@ -68,16 +68,28 @@ def shield_bound(
     return (decay * h + reach) / (omega * dt + 0.5 * dt * dt)
 
 
+def shield_filter(
+    a: torch.Tensor,
+    state: dict[str, torch.Tensor],
+    omega: float | torch.Tensor,
+    decay: float | torch.Tensor,
+    dt: float,
+) -> torch.Tensor:
+    """[m/s^2] the acceleration `a` lowered to the shield's bound in `state` wherever it is above
+    it: what the shield makes of the regressor's a_pred (omega and decay as in shield_bound)."""
+    return torch.minimum(a, shield_bound(state, omega, decay, dt))
+
+
 def shielded_controller(
     regressor: torch.nn.Module,
     omega: float | torch.Tensor,
     decay: float | torch.Tensor,
     dt: float,
 ) -> Controller:
-    """The regressor's acceleration, lowered to the shield's bound wherever it is above it."""
+    """The regressor's acceleration through shield_filter."""
 
     dnn = dnn_controller(regressor)
-    return lambda s: torch.minimum(dnn(s), shield_bound(s, omega, decay, dt))
+    return lambda s: shield_filter(dnn(s), s, omega, decay, dt)
 
 
 def shield_controller(regressor: torch.nn.Module, p: ShieldParams, dt: float) -> Controller:

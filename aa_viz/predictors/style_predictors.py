@@ -192,13 +192,18 @@ def load_predictors(run: Run, style: str) -> StylePredictors:
             )
         fitted[kind] = load_calibration(path).params
     dnn = Regressor.load(dnn_json)
+    shield = style_shield(run, style, dnn)
+    return StylePredictors(dnn, IDM_PRESETS[style], fitted["idm"], fitted["gipps"], shield)
+
+
+def style_shield(run: Run, style: str, dnn: Regressor) -> ShieldParams:
+    """The style's shield parameters from `models/shield_<style>.json`; a run from before the
+    shield has it fitted on the training traces now (fit_style_shield)."""
     shield_json = model_path(run, "shield", style, ".json")
     if shield_json.is_file():
-        shield = load_shield(shield_json)
-    else:  # a run from before the shield: fit it on the training traces now
-        tags, trace_styles = run.read("tags", "aa-viz evaluate"), run.read("trace_styles")
-        shield = fit_style_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
-    return StylePredictors(dnn, IDM_PRESETS[style], fitted["idm"], fitted["gipps"], shield)
+        return load_shield(shield_json)
+    tags, trace_styles = run.read("tags", "aa-viz evaluate"), run.read("trace_styles")
+    return fit_style_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
 
 
 def fit_style_shield(

@@ -94,20 +94,35 @@ FACTORS = (
         "state of Eq. 7 plus the leader's a and v at t - dt and t - 2 dt",
         (("agent_state", "eq7_lead_lags"),),
     ),
+    Factor(
+        "action_space-shielded_residual",
+        "the actor outputs a correction added to the shielded regressor's acceleration",
+        (("action_space", "shielded_residual"),),
+    ),
 )
 """One factor at a time from the quick profile as it was before the ablation (`base`)."""
 
-CHOSEN = Factor(
-    "residual-selection-rmse",
-    "residual actor and best model by validation after-recovery RMSE; the quick profile's choice",
-    (("action_space", "residual"), ("selection", "rmse")),
-    seeds=5,
+COMBINATIONS = (
+    Factor(
+        "residual-selection-rmse",
+        "residual actor and best model by validation after-recovery RMSE",
+        (("action_space", "residual"), ("selection", "rmse")),
+        seeds=5,
+    ),
+    Factor(
+        "shielded-residual-selection-rmse",
+        "shielded residual actor and best model by validation after-recovery RMSE",
+        (("action_space", "shielded_residual"), ("selection", "rmse")),
+        seeds=5,
+    ),
 )
-"""The combination the quick profile now uses, the two factors that helped: the residual actor
-and the best model by after-recovery RMSE, with the 5 seeds on which the targets are judged
-(`study_targets`)."""
+"""Factors that helped, together, with the 5 seeds on which the targets are judged."""
 
-STUDIES = FACTORS if CHOSEN in FACTORS else (*FACTORS, CHOSEN)
+CHOSEN = COMBINATIONS[0]
+"""The combination the quick profile uses (`study_targets` judges the targets on it): the
+residual actor and the best model by after-recovery RMSE."""
+
+STUDIES = (*FACTORS, *COMBINATIONS)
 """Every study of the ablation, in the table's order."""
 
 LENGTHS = {"quick": 1, "quick3x": 3}

@@ -17,11 +17,12 @@ import polars as pl
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.agent_evaluation import score_agent
 from aa_viz.control.agent_folders import AGENTS
-from aa_viz.control.style_data import style_batches
+from aa_viz.control.style_data import load_style_shield, style_batches
 from aa_viz.control.trainer import BEST, CHECKPOINT, METRICS, train_agent
 from aa_viz.data.batches import TraceBatch
 from aa_viz.errors import ModelFileError
 from aa_viz.predictors.regressor import Regressor
+from aa_viz.predictors.shield import ShieldParams
 from aa_viz.runs import Run
 from aa_viz.studies.grid import Cell
 
@@ -41,7 +42,7 @@ before its JSON, which marks it complete)."""
 class StyleInputs:
     """What every cell of one style reads: its train / val / test traces, the test traces' rows of
     `following` (human accelerations and gaps for the metrics) and the style's regressor files
-    (models/dnn_<style>.safetensors and .json, as bytes)."""
+    (models/dnn_<style>.safetensors and .json, as bytes) and shield parameters."""
 
     style: str
     train: TraceBatch
@@ -49,6 +50,7 @@ class StyleInputs:
     test: TraceBatch
     following: pl.DataFrame
     regressor: dict[str, bytes]
+    shield: ShieldParams
 
 
 def style_inputs(run: Run, style: str, needed_by: str = "aa-viz study") -> StyleInputs:
@@ -65,7 +67,10 @@ def style_inputs(run: Run, style: str, needed_by: str = "aa-viz study") -> Style
                 str(path), "is missing", f"run `aa-viz train-regressors {run.path}` first"
             )
         files[path.name] = path.read_bytes()
-    return StyleInputs(style, batches["train"], batches["val"], batches["test"], following, files)
+    shield = load_style_shield(run, style)
+    return StyleInputs(
+        style, batches["train"], batches["val"], batches["test"], following, files, shield
+    )
 
 
 @dataclass(frozen=True)
@@ -120,6 +125,7 @@ def run_segment(job: CellJob, inputs: StyleInputs, files: dict[str, bytes]) -> S
             resume=True,
             progress=False,
             segment=True,
+            shield=inputs.shield,
         )
         episodes = metrics.filter(pl.col("kind") == "train").height
         scores = None
@@ -133,6 +139,7 @@ def run_segment(job: CellJob, inputs: StyleInputs, files: dict[str, bytes]) -> S
                 inputs.following,
                 regressor,
                 job.device,
+                inputs.shield,
             )
             assert scored is not None, "a finished training has evaluated a best model"
             scores = scored[1]
