@@ -584,6 +584,11 @@ class EnvConfig:
     controller, fitted on training traces only): a zero action drives as shielded_dnn, and the
     agent learns where the shield brakes more than it must and where the regressor alone would
     be unsafe. Not in the paper; docs/sections/agents.md has the ablation."""
+    residual_bound: float = 4.0
+    """[m/s^2] the largest correction the actor of a residual or shielded residual action space
+    outputs (the others ignore it): the default is a_max, any acceleration in range; a smaller
+    one keeps the random exploration and the learnt policy near the regressor (or the shield).
+    Our choice."""
 
     def __post_init__(self) -> None:
         check_types(self)
@@ -605,6 +610,15 @@ class EnvConfig:
             low_open=True,
             unit="m/s^2",
             fix="give m/s^2 per step > 0 (paper: 0.24)",
+        )
+        check_range(
+            self,
+            "residual_bound",
+            0.0,
+            ACCELERATION.high - ACCELERATION.low,
+            low_open=True,
+            unit="m/s^2",
+            fix="give m/s^2 > 0 (default 4, a_max)",
         )
         check_bound(self, "omega", HEADWAY, "give the safety headway in seconds (paper: 1)")
         check_range(self, "cost_margin", 0.0, HEADWAY.high, unit="s", fix="give s >= 0 (0)")

@@ -230,6 +230,9 @@ def test_a_residual_action_is_added_to_the_regressors_acceleration():
     )
     assert actor_action(torch.tensor([1.5, -3.0]), origin).tolist() == pytest.approx([0.0, 0.0])
     assert action_bound(cfg) == 4.0
+    assert action_bound(EnvConfig(action_space="residual", residual_bound=1.0)) == 1.0
+    assert action_bound(EnvConfig(action_space="shielded_residual", residual_bound=0.5)) == 0.5
+    assert action_bound(EnvConfig(residual_bound=0.5)) == 4.0  # the acceleration actor: a_max
 
 
 def test_a_shielded_residual_action_is_added_to_the_shielded_regressors_acceleration():

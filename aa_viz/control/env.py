@@ -67,8 +67,13 @@ def agent_state(s: dict[str, torch.Tensor], psi: torch.Tensor, cfg: EnvConfig) -
 
 def action_bound(cfg: EnvConfig) -> float:
     """The actor's outputs lie in [-bound, bound]: max_delta_a [m/s^2 per step] for
-    EnvConfig.action_space "delta", a_max [m/s^2] for the others (a_min = -a_max)."""
-    return cfg.max_delta_a if cfg.action_space == "delta" else cfg.a_max
+    EnvConfig.action_space "delta", residual_bound [m/s^2] for "residual" and
+    "shielded_residual", a_max [m/s^2] for "acceleration" (a_min = -a_max)."""
+    if cfg.action_space == "delta":
+        return cfg.max_delta_a
+    if cfg.action_space in ("residual", "shielded_residual"):
+        return cfg.residual_bound
+    return cfg.a_max
 
 
 def needs_shield(cfg: EnvConfig) -> bool:

@@ -65,7 +65,7 @@ class SACLagrangian:
                 "the agent's tanh-squashed actions need a symmetric range",
                 "give a_min = -a_max",
             )
-        self.a_bound = action_bound(env_cfg)  # [-4, 4] m/s^2 (Sec. III-C) or [-0.24, 0.24]
+        self.a_bound = action_bound(env_cfg)  # [m/s^2]
         self.obs_scale = torch.tensor(obs_scale(env_cfg), dtype=torch.float32, device=self.device)
         n_obs = len(self.obs_scale)
         self.actor = Actor(n_obs, cfg.actor_hidden, self.a_bound).to(self.device)
