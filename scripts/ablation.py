@@ -4,6 +4,7 @@
     python scripts/ablation.py run runs/demo --length quick3x --factors base,selection-rmse
     python scripts/ablation.py run runs/demo --factors selection-rmse --styles normal  # one style
     python scripts/ablation.py record runs/demo              # records of studies run elsewhere
+    python scripts/ablation.py within-limit runs/demo        # DNN and shield at the agents' limit
     python scripts/ablation.py render                        # docs/results/ablation.{json,md}
     python scripts/render_results.py                         # the docs' block from the JSON
 
@@ -22,10 +23,13 @@ import sys
 from pathlib import Path
 
 from aa_viz.config import STYLES
+from aa_viz.runs import Run
 from aa_viz.studies.ablation import (
     LENGTHS,
+    LIMITED,
     STUDIES,
     ablation_tables,
+    limited_reference,
     markdown,
     study_arguments,
     study_record,
@@ -75,6 +79,14 @@ def record(args: argparse.Namespace) -> int:
     return 0
 
 
+def within_limit(args: argparse.Namespace) -> int:
+    doc = limited_reference(Run(args.run))
+    RECORDS.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(RECORDS / LIMITED, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    print(f"wrote {(RECORDS / LIMITED).relative_to(ROOT)} ({len(doc['rows'])} rows)", flush=True)
+    return 0
+
+
 def render(args: argparse.Namespace) -> int:
     results = json.loads((OUT / "demo.json").read_text())
     doc = ablation_tables(RECORDS, results)
@@ -97,9 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     records = sub.add_parser("record", help="write the records of the studies finished in RUN")
     records.add_argument("run", type=Path)
     records.add_argument("--factors", help="comma-separated factor names (default: all)")
+    limit = sub.add_parser(
+        "within-limit", help="record the DNN and the shield driven within the agents' limit"
+    )
+    limit.add_argument("run", type=Path)
     sub.add_parser("render", help="write docs/results/ablation.json and .md from the records")
     args = parser.parse_args(argv)
-    return {"run": run, "record": record, "render": render}[args.command](args)
+    commands = {"run": run, "record": record, "within-limit": within_limit, "render": render}
+    return commands[args.command](args)
 
 
 if __name__ == "__main__":

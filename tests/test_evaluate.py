@@ -7,7 +7,7 @@ import polars as pl
 import pytest
 
 from aa_viz.cli import main
-from aa_viz.config import STYLES
+from aa_viz.config import STYLES, EnvConfig
 from aa_viz.predictors.evaluation import open_loop_metrics, summarize, trace_metrics
 from aa_viz.predictors.synthetic_traces import idm_tags
 from aa_viz.runs import Run
@@ -146,3 +146,39 @@ def test_fit_train_evaluate_pipeline(run, capsys):
     assert cross.select("regressor_style", "trace_style").n_unique() == 9
     manifest = run.manifest()
     assert [s["command"] for s in manifest["steps"]] == ["fit", "train-regressors", "evaluate"]
+
+
+@pytest.fixture(scope="module")
+def evaluated(run) -> Run:
+    """The run with its predictors fitted and evaluated (as the pipeline test leaves it)."""
+    if not run.has("eval_controllers"):
+        assert main(["fit", str(run.path), "--quiet", *TINY_FIT]) == 0
+        train = ["train-regressors", str(run.path), "--quiet", "--profile", "quick", *TINY_DNN]
+        assert main(train) == 0
+        assert main(["evaluate", str(run.path), "--quiet"]) == 0
+    return run
+
+
+def test_the_regressor_and_its_shield_within_the_agents_action_limit(evaluated):
+    from aa_viz.control.seed_summary import PER_SEED, per_seed
+    from aa_viz.studies.ablation import limited_reference
+
+    limited = limited_reference(evaluated)["rows"]
+    assert {(r["controller"], r["style"]) for r in limited} == {
+        (c, s) for c in ("dnn", "shielded_dnn") for s in STYLES
+    }
+    # a change of 0.24 m/s^2 per 0.08 s step at most: |jerk| <= 3 m/s^3 at every step
+    assert max(r["rms_jerk"] for r in limited) <= 3.0 + 1e-9
+    # a limit wider than the acceleration range never binds: evaluate's own figures
+    free = limited_reference(evaluated, env=EnvConfig(max_delta_a=8.0))["rows"]
+    table = evaluated.read("eval_controllers").filter(
+        pl.col("controller").is_in(["dnn", "shielded_dnn"])
+    )
+    expected = per_seed(table, (), PER_SEED).drop("seed", "lagrange").to_dicts()
+    assert len(free) == len(expected)
+    for got, want in zip(free, expected, strict=True):
+        assert got.keys() == want.keys()
+        for key, value in want.items():
+            assert got[key] == (
+                pytest.approx(value, abs=1e-9) if isinstance(value, float) else value
+            )

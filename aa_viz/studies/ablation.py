@@ -17,8 +17,15 @@ from typing import Any
 
 import polars as pl
 
-from aa_viz.config import AGENT_PROFILES, STYLES
-from aa_viz.control.seed_summary import per_seed, seed_summary, targets_of
+from aa_viz.config import AGENT_PROFILES, STYLES, EnvConfig
+from aa_viz.control.agent_evaluation import regressor_accel, trace_metrics
+from aa_viz.control.seed_summary import PER_SEED, per_seed, seed_summary, targets_of
+from aa_viz.control.style_data import style_batches
+from aa_viz.driving.rollout import simulate
+from aa_viz.predictors.controllers import dnn_controller
+from aa_viz.predictors.shield import shield_controller
+from aa_viz.predictors.style_predictors import load_predictors
+from aa_viz.runs import Run
 from aa_viz.studies.tables import STUDY, STUDY_FIGURES, STUDY_INTERVALS
 
 FORMAT = "aa-viz ablation 1"
@@ -215,6 +222,39 @@ def collect(records: Path, factors: tuple[Factor, ...] = STUDIES) -> tuple[pl.Da
     return pl.concat(tables, how="vertical_relaxed"), missing
 
 
+LIMITED_FORMAT = "aa-viz ablation within-limit 1"
+LIMITED = "within-limit.json"
+"""The record of limited_reference in the records folder."""
+
+
+def limited_reference(
+    run: Run, styles: tuple[str, ...] = STYLES, env: EnvConfig = AGENT_PROFILES["quick"][1]
+) -> dict[str, Any]:
+    """The regressor (`dnn`) and the shielded regressor (`shielded_dnn`) driven as every agent
+    drives, within the action-change limit env.max_delta_a per step (the demo drives them
+    without it), on each style's test traces: per controller and style, evaluate's per-seed
+    figures (PER_SEED). What a controller held to the agents' limit reaches by following the
+    regressor or its shield; `scripts/ablation.py within-limit RUN` commits it as a record."""
+    frames = []
+    for style in styles:
+        test = style_batches(run, style, "scripts/ablation.py within-limit")["test"]
+        ids = list(test.trace_ids)
+        following = run.scan("following").filter(pl.col("trace_id").is_in(ids)).collect()
+        preds = load_predictors(run, style)
+        controllers = {
+            "dnn": dnn_controller(preds.dnn),
+            "shielded_dnn": shield_controller(preds.dnn, preds.shield, env.dt),
+        }
+        for name, controller in controllers.items():
+            rollout = simulate(
+                test, controller, env.dt, style, name, preds.dnn, env, delta_limit=env.max_delta_a
+            )
+            a_pred = regressor_accel(rollout, following, preds.dnn, env)
+            frames.append(trace_metrics(rollout, following, a_pred))
+    rows = per_seed(pl.concat(frames), (), PER_SEED).drop("seed", "lagrange")
+    return {"format": LIMITED_FORMAT, "max_delta_a": env.max_delta_a, "rows": rows.to_dicts()}
+
+
 def shield_reference(results: dict[str, Any]) -> list[dict[str, Any]]:
     """The shielded regressor's after-recovery RMSE to the regressor and avoidable violations
     per style on the demo's test traces, from its results document (docs/results/demo.json,
@@ -240,6 +280,8 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     factors = [{"name": f.name, "label": f.label, "options": dict(f.options)} for f in STUDIES]
     doc: dict[str, Any] = {"format": FORMAT, "factors": factors, "missing": missing}
     doc["shield"] = shield_reference(results)
+    limited = records / LIMITED
+    doc["within_limit"] = json.loads(limited.read_text())["rows"] if limited.is_file() else []
     if seeds.is_empty():
         return doc | {"per_seed": [], "summary": [], "targets": {length: [] for length in LENGTHS}}
     keys = ("length", "factor")
@@ -269,7 +311,8 @@ def markdown(doc: dict[str, Any]) -> str:
     """The ablation's table: a row per length and factor, per style the after-recovery RMSE to
     the regressor (mean ± 95 % interval over seeds), the avoidable violations (mean over seeds of
     their sum over the test traces), the final lambda and the RMS jerk (means over seeds); the
-    shielded DNN's RMSE, violations and jerk in the first row."""
+    shielded DNN's RMSE, violations and jerk in the first row, then the DNN's and the shielded
+    DNN's within the agents' action-change limit when recorded (limited_reference)."""
     labels = {f["name"]: f["label"] for f in doc["factors"]}
     rows = {(r["length"], r["factor"], r["style"]): r for r in doc["summary"]}
     shield = {r["style"]: r for r in doc["shield"]}
@@ -280,6 +323,13 @@ def markdown(doc: dict[str, Any]) -> str:
         + " | ".join(_shield_cell(shield.get(s)) for s in STYLES)
         + " |",
     ]
+    limited = {(r["controller"], r["style"]): r for r in doc.get("within_limit", [])}
+    for controller, label in (("dnn", "DNN"), ("shielded_dnn", "shielded DNN")):
+        if any((controller, s) in limited for s in STYLES):
+            cells = [_limited_cell(limited.get((controller, s))) for s in STYLES]
+            lines.append(
+                f"| | {label} within the agents' action-change limit | " + " | ".join(cells) + " |"
+            )
     for length in LENGTHS:
         for name, label in labels.items():
             if any((length, name, s) in rows for s in STYLES):
@@ -312,6 +362,15 @@ def _shield_cell(r: dict[str, Any] | None) -> str:
     return (
         f"{_num(r['shield_rmse_after'])} · {_num(r['shield_avoidable_violations'], 0)} · "
         f"jerk {_num(r['shield_rms_jerk'], 2)}"
+    )
+
+
+def _limited_cell(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return "–"
+    return (
+        f"{_num(r['rmse_to_regressor_after'])} · {_num(r['avoidable_violations'], 0)} · "
+        f"jerk {_num(r['rms_jerk'], 2)}"
     )
 
 
