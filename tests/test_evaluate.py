@@ -169,11 +169,10 @@ def test_the_regressor_and_its_shield_within_the_agents_action_limit(evaluated):
     }
     # a change of 0.24 m/s^2 per 0.08 s step at most: |jerk| <= 3 m/s^3 at every step
     assert max(r["rms_jerk"] for r in limited) <= 3.0 + 1e-9
-    # a limit wider than the acceleration range never binds: evaluate's own figures
+    # a limit wider than the acceleration range never binds: evaluate's own figures for the DNN
     free = limited_reference(evaluated, env=EnvConfig(max_delta_a=8.0))["rows"]
-    table = evaluated.read("eval_controllers").filter(
-        pl.col("controller").is_in(["dnn", "shielded_dnn"])
-    )
+    free = [r for r in free if r["controller"] == "dnn"]
+    table = evaluated.read("eval_controllers").filter(pl.col("controller") == "dnn")
     expected = per_seed(table, (), PER_SEED).drop("seed", "lagrange").to_dicts()
     assert len(free) == len(expected)
     for got, want in zip(free, expected, strict=True):

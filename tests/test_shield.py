@@ -14,12 +14,16 @@ from hypothesis import strategies as st
 from aa_viz.config import EnvConfig
 from aa_viz.data.batches import batch_traces
 from aa_viz.driving import physics
+from aa_viz.driving.drive import drive
 from aa_viz.errors import ModelFileError
 from aa_viz.predictors.shield import (
+    ShieldParams,
     fit_shield,
+    has_within_limit,
     load_shield,
     save_shield,
     shield_bound,
+    shield_controller,
     shield_scores,
 )
 
@@ -80,10 +84,35 @@ def test_shield_makes_an_aggressive_regressor_keep_omega():
     assert params.omega >= env.omega and 0 < params.decay <= 1
 
 
+def test_a_shield_within_the_action_limit_brakes_no_faster_than_the_limit():
+    traces = batch_traces(following(n_traces=4, steps=150, headway0=2.0))
+    tailgater = HeadwaySeeker(target_headway=0.6, gain_h=5.0)
+    env = EnvConfig()
+    late, early = ShieldParams(1.1, 1.0), ShieldParams(1.1, 0.05)
+    pair = ([late.omega, early.omega], [late.decay, early.decay])
+    free = shield_scores(traces, tailgater, *pair, env)["avoidable_violations"].to_list()
+    limited = shield_scores(traces, tailgater, *pair, env, 0.24)["avoidable_violations"].to_list()
+    # decay 1 brakes at the last moment: held to 0.24 m/s^2 per step, too late; decay 0.05 early
+    assert free == [0, 0] and limited[0] > 0 and limited[1] == 0
+    track = drive(traces, shield_controller(tailgater, late, env.dt), env.dt, env, delta_limit=0.24)
+    steps = track["ego_a"].diff(dim=-1)[(traces.mask & track["alive"])[:, 1:]]
+    assert float(steps.abs().max()) <= 0.24 + 1e-12
+    params, grid = fit_shield(traces, tailgater, env, 0.24)
+    assert grid.height == 36 and grid["avoidable_violations"][0] == 0
+    assert (params.omega, params.decay) == (grid["omega"][0], grid["decay"][0])
+
+
 def test_shield_file_round_trip_and_bad_files(tmp_path):
     traces = batch_traces(following(n_traces=2, steps=40))
     params, grid = fit_shield(traces, HeadwaySeeker(), EnvConfig())
     path = save_shield(tmp_path / "shield_normal.json", params, "normal", grid)
+    assert load_shield(path) == params
+    assert not has_within_limit(path)
+    with pytest.raises(ModelFileError, match="within_limit"):
+        load_shield(path, within_limit=True)
+    limited = ShieldParams(omega=1.05, decay=0.05)
+    save_shield(path, params, "normal", grid, (0.24, limited, grid))
+    assert has_within_limit(path) and load_shield(path, within_limit=True) == limited
     assert load_shield(path) == params
     doc = json.loads(path.read_text())
     for broken in (

@@ -41,8 +41,9 @@ def load_regressor(run: Run, style: str) -> nn.Module:
 
 
 def load_style_shield(run: Run, style: str) -> ShieldParams:
-    """The style's shield parameters (aa_viz.predictors.style_predictors.style_shield): what an
-    agent with EnvConfig.action_space "shielded_residual" acts on."""
+    """The style's shield parameters fitted within the agents' action-change limit
+    (aa_viz.predictors.style_predictors.style_shield): what an agent with EnvConfig.action_space
+    "shielded_residual" acts on."""
     from aa_viz.predictors.style_predictors import style_shield
 
-    return style_shield(run, style, load_regressor(run, style))
+    return style_shield(run, style, load_regressor(run, style), within_limit=True)

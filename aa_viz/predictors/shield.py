@@ -10,7 +10,10 @@ discrete CBF condition h(t + dt) >= (1 - decay) h(t) gives an upper bound on a:
 The shield applies min(a_dnn, bound) (then the usual limits [a_min, a_max]). Its two parameters,
 the kept headway omega_s = omega + margin [s] and decay in (0, 1], are chosen on the style's
 training traces only: the fewest avoidable violations (below omega after first reaching it), then
-the lowest RMSE to the regressor after recovery."""
+the lowest RMSE to the regressor after recovery. A second set is fitted the same way with the
+ego driven within the agents' action-change limit (EnvConfig.max_delta_a per step): the shield
+that a shielded residual agent acts on (aa_viz.control.env.action_origin), since a filter that
+brakes hard and late cannot be followed under that limit."""
 
 from __future__ import annotations
 
@@ -103,14 +106,16 @@ def shield_scores(
     omegas: list[float],
     decays: list[float],
     env: EnvConfig,
+    delta_limit: float | None = None,
 ) -> pl.DataFrame:
-    """Per parameter pair (omega_s, decay), driven together as one population on `batch`: the
-    avoidable violations (steps below env.omega after the headway first reached it, collisions
-    included) and the RMSE [m/s^2] to the regressor after that point."""
+    """Per parameter pair (omega_s, decay), driven together as one population on `batch` (within
+    the action-change limit `delta_limit` [m/s^2 per step], None: none): the avoidable violations
+    (steps below env.omega after the headway first reached it, collisions included) and the RMSE
+    [m/s^2] to the regressor after that point."""
     omega = torch.tensor(omegas, dtype=torch.float64).reshape(-1, 1)
     decay = torch.tensor(decays, dtype=torch.float64).reshape(-1, 1)
     controller = shielded_controller(regressor, omega, decay, env.dt)
-    track = drive(batch, controller, env.dt, env, population=len(omegas))
+    track = drive(batch, controller, env.dt, env, population=len(omegas), delta_limit=delta_limit)
     valid = batch.mask & track["alive"]
     below = (track["headway"] < env.omega) | (track["gap"] <= 0)
     recovered = torch.cummax((~below & valid).to(torch.int64), dim=-1).values.bool() & valid
@@ -132,30 +137,67 @@ def shield_scores(
 
 
 def fit_shield(
-    batch: TraceBatch, regressor: torch.nn.Module, env: EnvConfig
+    batch: TraceBatch,
+    regressor: torch.nn.Module,
+    env: EnvConfig,
+    delta_limit: float | None = None,
 ) -> tuple[ShieldParams, pl.DataFrame]:
-    """The grid MARGINS x DECAYS scored on `batch` (training traces), and the best parameters:
-    fewest avoidable violations, then lowest RMSE after recovery, then the smallest margin."""
+    """The grid MARGINS x DECAYS scored on `batch` (training traces; driven within `delta_limit`,
+    as shield_scores), and the best parameters: fewest avoidable violations, then lowest RMSE
+    after recovery, then the smallest margin."""
     pairs = list(product(MARGINS, DECAYS))
-    grid = shield_scores(
-        batch, regressor, [env.omega + m for m, _ in pairs], [d for _, d in pairs], env
-    ).with_columns(margin=pl.Series([m for m, _ in pairs]))
+    omegas, decays = [env.omega + m for m, _ in pairs], [d for _, d in pairs]
+    grid = shield_scores(batch, regressor, omegas, decays, env, delta_limit).with_columns(
+        margin=pl.Series([m for m, _ in pairs])
+    )
     grid = grid.sort("avoidable_violations", "rmse_after", "margin", "decay")
     best = grid.row(0, named=True)
     return ShieldParams(omega=best["omega"], decay=best["decay"]), grid
 
 
-def save_shield(path: Path, p: ShieldParams, style: str, grid: pl.DataFrame) -> Path:
+WITHIN_LIMIT = "within_limit"
+"""The key of the parameters fitted within the agents' action-change limit in a shield JSON."""
+
+
+def save_shield(
+    path: Path,
+    p: ShieldParams,
+    style: str,
+    grid: pl.DataFrame,
+    within_limit: tuple[float, ShieldParams, pl.DataFrame] | None = None,
+) -> Path:
+    """Write the shield's parameters and fit grid, and those fitted within an action-change
+    limit (`within_limit`: the limit [m/s^2 per step], parameters, grid)."""
     doc = {"format": FORMAT, "style": style, "params": dataclasses.asdict(p)}
     doc["fit"] = grid.to_dicts()
+    if within_limit is not None:
+        limit, q, limited = within_limit
+        doc[WITHIN_LIMIT] = {
+            "max_delta_a": limit,
+            "params": dataclasses.asdict(q),
+            "fit": limited.to_dicts(),
+        }
     write_text_atomic(path, json.dumps(doc, indent=1))
     return path
 
 
-def load_shield(path: Path) -> ShieldParams:
-    """The shield parameters saved at `path`; ModelFileError for a missing or foreign file."""
+def has_within_limit(path: Path) -> bool:
+    """Whether the shield JSON at `path` holds the parameters fitted within the limit."""
+    try:
+        return WITHIN_LIMIT in json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+
+
+def load_shield(path: Path, within_limit: bool = False) -> ShieldParams:
+    """The shield parameters saved at `path` (those fitted within the agents' action-change
+    limit with `within_limit`); ModelFileError for a missing or foreign file."""
     fix = "re-run `aa-viz train-regressors RUN` to fit the shield again"
     doc = read_model_json(path, "shield", FORMAT, fix)
+    if within_limit:
+        doc = doc.get(WITHIN_LIMIT)
+        if not isinstance(doc, dict):
+            raise ModelFileError(f"shield {path}", f"has no {WITHIN_LIMIT} parameters", fix)
     params = doc.get("params")
     names = {f.name for f in dataclasses.fields(ShieldParams)}
     if not isinstance(params, dict) or set(params) != names:

@@ -23,7 +23,13 @@ from aa_viz.predictors.calibrate import (
 from aa_viz.predictors.gipps import GippsParams
 from aa_viz.predictors.idm import IDM_PRESETS, IDMParams
 from aa_viz.predictors.regressor import Regressor, train_regressor
-from aa_viz.predictors.shield import ShieldParams, fit_shield, load_shield, save_shield
+from aa_viz.predictors.shield import (
+    ShieldParams,
+    fit_shield,
+    has_within_limit,
+    load_shield,
+    save_shield,
+)
 from aa_viz.runs import Run
 
 DEFAULT_CALIBRATION = CalibrationConfig()
@@ -196,14 +202,16 @@ def load_predictors(run: Run, style: str) -> StylePredictors:
     return StylePredictors(dnn, IDM_PRESETS[style], fitted["idm"], fitted["gipps"], shield)
 
 
-def style_shield(run: Run, style: str, dnn: Regressor) -> ShieldParams:
-    """The style's shield parameters from `models/shield_<style>.json`; a run from before the
-    shield has it fitted on the training traces now (fit_style_shield)."""
+def style_shield(run: Run, style: str, dnn: Regressor, within_limit: bool = False) -> ShieldParams:
+    """The style's shield parameters from `models/shield_<style>.json` (those fitted within the
+    agents' action-change limit with `within_limit`); a run from before the shield, or before
+    its within-limit fit, has both fitted on the training traces now (fit_style_shield)."""
     shield_json = model_path(run, "shield", style, ".json")
-    if shield_json.is_file():
-        return load_shield(shield_json)
+    if shield_json.is_file() and (not within_limit or has_within_limit(shield_json)):
+        return load_shield(shield_json, within_limit)
     tags, trace_styles = run.read("tags", "aa-viz evaluate"), run.read("trace_styles")
-    return fit_style_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
+    fit_style_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
+    return load_shield(shield_json, within_limit)
 
 
 def fit_style_shield(
@@ -215,7 +223,8 @@ def fit_style_shield(
     splits: pl.DataFrame,
 ) -> ShieldParams:
     """The style's shield parameters fitted on its training traces
-    (aa_viz.predictors.shield.fit_shield), saved to `models/shield_<style>.json`."""
+    (aa_viz.predictors.shield.fit_shield), and those fitted within the agents' action-change limit
+    (EnvConfig.max_delta_a), saved to `models/shield_<style>.json`; returns the first."""
     path = model_path(run, "shield", style, ".json")
     train = style_batch(tags, trace_styles, splits, style, "train")
     if train is None:
@@ -224,6 +233,8 @@ def fit_style_shield(
             f"has no training traces labelled {style!r} to fit the shield on",
             "classify more data or drop the style",
         )
-    params, grid = fit_shield(train, dnn, EnvConfig())
-    save_shield(path, params, style, grid)
+    env = EnvConfig()
+    params, grid = fit_shield(train, dnn, env)
+    limited = fit_shield(train, dnn, env, env.max_delta_a)
+    save_shield(path, params, style, grid, (env.max_delta_a, *limited))
     return params

@@ -24,7 +24,7 @@ from aa_viz.control.style_data import style_batches
 from aa_viz.driving.rollout import simulate
 from aa_viz.predictors.controllers import dnn_controller
 from aa_viz.predictors.shield import shield_controller
-from aa_viz.predictors.style_predictors import load_predictors
+from aa_viz.predictors.style_predictors import load_predictors, style_shield
 from aa_viz.runs import Run
 from aa_viz.studies.tables import STUDY, STUDY_FIGURES, STUDY_INTERVALS
 
@@ -230,20 +230,22 @@ LIMITED = "within-limit.json"
 def limited_reference(
     run: Run, styles: tuple[str, ...] = STYLES, env: EnvConfig = AGENT_PROFILES["quick"][1]
 ) -> dict[str, Any]:
-    """The regressor (`dnn`) and the shielded regressor (`shielded_dnn`) driven as every agent
-    drives, within the action-change limit env.max_delta_a per step (the demo drives them
-    without it), on each style's test traces: per controller and style, evaluate's per-seed
-    figures (PER_SEED). What a controller held to the agents' limit reaches by following the
-    regressor or its shield; `scripts/ablation.py within-limit RUN` commits it as a record."""
+    """The regressor (`dnn`) and the shielded regressor (`shielded_dnn`, with the shield fitted
+    within the agents' limit: what a shielded residual agent acts on) driven as every agent
+    drives, within the action-change limit env.max_delta_a per step (the demo drives them without
+    it), on each style's test traces: per controller and style, evaluate's per-seed figures
+    (PER_SEED). What a controller held to the agents' limit reaches by following the regressor or
+    its shield; `scripts/ablation.py within-limit RUN` commits it as a record."""
     frames = []
     for style in styles:
         test = style_batches(run, style, "scripts/ablation.py within-limit")["test"]
         ids = list(test.trace_ids)
         following = run.scan("following").filter(pl.col("trace_id").is_in(ids)).collect()
         preds = load_predictors(run, style)
+        shield = style_shield(run, style, preds.dnn, within_limit=True)
         controllers = {
             "dnn": dnn_controller(preds.dnn),
-            "shielded_dnn": shield_controller(preds.dnn, preds.shield, env.dt),
+            "shielded_dnn": shield_controller(preds.dnn, shield, env.dt),
         }
         for name, controller in controllers.items():
             rollout = simulate(
@@ -324,7 +326,8 @@ def markdown(doc: dict[str, Any]) -> str:
         + " |",
     ]
     limited = {(r["controller"], r["style"]): r for r in doc.get("within_limit", [])}
-    for controller, label in (("dnn", "DNN"), ("shielded_dnn", "shielded DNN")):
+    labels_within = (("dnn", "DNN"), ("shielded_dnn", "shielded DNN (fitted within the limit)"))
+    for controller, label in labels_within:
         if any((controller, s) in limited for s in STYLES):
             cells = [_limited_cell(limited.get((controller, s))) for s in STYLES]
             lines.append(
