@@ -118,8 +118,9 @@ COMBINATIONS = (
     ),
     Factor(
         "shielded-residual-selection-rmse",
-        "shielded residual actor and best model by validation after-recovery RMSE",
-        (("action_space", "shielded_residual"), ("selection", "rmse")),
+        "shielded residual actor, corrections within +-0.5 m/s^2, best model by validation "
+        "after-recovery RMSE",
+        (("action_space", "shielded_residual"), ("residual_bound", "0.5"), ("selection", "rmse")),
         seeds=5,
     ),
 )
