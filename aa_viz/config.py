@@ -552,6 +552,12 @@ class EnvConfig:
     headways below omega + cost_margin, while violations are reported against omega. 0 is the paper;
     a few hundredths of a second keep a trained agent's brief dips (to 0.99 s, say) above omega. Our
     choice."""
+    avoidable_from: Literal["margin", "omega"] = "margin"
+    """when a cost below omega + cost_margin counts as avoidable (what the multiplier measures):
+    "margin", once the episode's headway has reached omega + cost_margin; "omega", once it has
+    reached omega itself, as the reported avoidable violations count, so that a trace that starts
+    too close, touches omega and sinks below it again costs the agent too. The same with a cost
+    margin of 0. Our choice; docs/sections/agents.md has the ablation."""
     headway_cap: float = 10.0
     """[s] the headway the agent observes (and the regressor receives) is capped here, so a nearly
     stopped ego (headway = gap / 0.1 m/s) does not feed huge inputs. Our choice."""
@@ -777,8 +783,8 @@ class AgentTrainingConfig:
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
 # `quick` trains the three styles and Ego_DRL (aggressive) on the bundled sample in a few minutes,
-# with the residual actor and the best model by after-recovery RMSE (docs/sections/agents.md, the
-# ablation).
+# with the shielded residual actor (corrections within +-0.5 m/s^2) and the best model by
+# after-recovery RMSE (docs/sections/agents.md, the ablation).
 AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
     "quick": (
@@ -788,7 +794,8 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
             limit_ramp_episodes=100,
             episode_steps=250,
             cost_margin=0.05,
-            action_space="residual",
+            action_space="shielded_residual",
+            residual_bound=0.5,
         ),
         AgentTrainingConfig(
             episodes=600,

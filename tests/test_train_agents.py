@@ -27,6 +27,7 @@ from aa_viz.control.trainer import measured_violations, selection_score, train_a
 from aa_viz.data.batches import batch_traces
 from aa_viz.errors import OptionError
 from aa_viz.predictors.regressor import FEATURES, Regressor
+from aa_viz.predictors.shield import fit_shield, save_shield
 from aa_viz.runs import Run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -140,8 +141,8 @@ def assert_same_agent(a: Path, b: Path) -> None:
 
 # --- the CLI on a tiny run ---------------------------------------------------------------------
 def tiny_run(path: Path) -> Run:
-    """following (9 traces), splits 5/2/2, every trace labelled normal, and an untrained
-    regressor."""
+    """following (9 traces), splits 5/2/2, every trace labelled normal, an untrained regressor and
+    its shield (fitted on the training traces, as train-regressors fits it)."""
     run = Run.create(path)
     table = following(n_traces=9, steps=60)  # 60, 55, ..., 20 samples
     run.write_table("following", table)
@@ -170,6 +171,12 @@ def tiny_run(path: Path) -> Run:
         torch.ones(len(FEATURES)),
     )
     model.save(run.subdir("models") / "dnn_normal.safetensors")
+    train = batch_traces(table.filter(pl.col("trace_id").is_in(ids[:5])))
+    env = EnvConfig()
+    (params, grid), limited = fit_shield(train, model, env), fit_shield(train, model, env, 0.24)
+    save_shield(
+        run.path / "models" / "shield_normal.json", params, "normal", grid, (0.24, *limited)
+    )
     return run
 
 
@@ -357,7 +364,8 @@ def test_adaptive_with_one_agent_for_every_style_drives_as_that_agent(trained_ru
     run = Run.open(shutil.copytree(trained_run.path, tmp_path / "run"))
     for style in ("aggressive", "conservative"):
         shutil.copytree(run.path / "agents" / "normal", run.path / "agents" / style)
-        for model in (run.path / "models").glob("dnn_normal.*"):  # each agent's own regressor
+        models = (run.path / "models").glob("*_normal.*")  # each agent's regressor and shield
+        for model in models:
             shutil.copy(model, model.with_name(model.name.replace("normal", style)))
     table = evaluate_controllers(run, ("normal",))
     cdrl, adaptive = (

@@ -21,7 +21,7 @@ from aa_viz.control.adaptive import (
     identified_steps,
     switches,
 )
-from aa_viz.control.agent_files import load_best_state
+from aa_viz.control.agent_files import check_best, load_best_state
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.device import resolve_device
 from aa_viz.control.env import (
@@ -29,6 +29,7 @@ from aa_viz.control.env import (
     agent_reward_config,
     agent_state,
     commanded_acceleration,
+    needs_shield,
 )
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.style_data import load_regressor, load_style_shield, style_batches
@@ -104,6 +105,16 @@ def load_best(path: Path, device: str = "auto") -> tuple[SACLagrangian, float] |
     )
     agent.actor.load_state_dict(state["actor"])
     return agent, float(state["lambda"])
+
+
+def agent_shield(run: Run, style: str, agent: Path | EnvConfig) -> ShieldParams | None:
+    """The style's shield parameters when the `agent` (its best model's path, or its EnvConfig)
+    acts on them (EnvConfig.action_space "shielded_residual"), else None."""
+    if isinstance(agent, Path):
+        if not agent.with_suffix(".json").is_file():
+            return None
+        agent = config_from_json(EnvConfig, check_best(agent)["env"])
+    return load_style_shield(run, style) if needs_shield(agent) else None
 
 
 def agent_controller(
@@ -281,13 +292,13 @@ def evaluate_controllers(
         ids = list(test.trace_ids)
         following = run.scan("following").filter(pl.col("trace_id").is_in(ids)).collect()
         regressor = load_regressor(run, style)
-        shield = load_style_shield(run, style)
         base = kept.filter(pl.col("style") == style)
         if base.height:
             metrics.append(trace_metrics(base, following, _a_pred(base, following, regressor)))
         for controller in AGENTS:
             for i, seed in enumerate(trained_seeds(run, style, controller)):
                 best = agent_folder(run, style, controller, seed) / BEST
+                shield = agent_shield(run, style, best)
                 result = score_agent(
                     best, style, controller, seed, test, following, regressor, device, shield
                 )
@@ -339,7 +350,7 @@ def rollout_adaptive(
         )
     env = loaded[0][0].env_cfg
     agents = {
-        s: agent_controller(a, a.env_cfg, load_regressor(run, s), load_style_shield(run, s))
+        s: agent_controller(a, a.env_cfg, load_regressor(run, s), agent_shield(run, s, a.env_cfg))
         for s, (a, _) in zip(STYLES, loaded, strict=True)
     }
     controller = adaptive_controller(agents, identified_steps(identification, batch))

@@ -11,14 +11,14 @@ import polars as pl
 
 from aa_viz.config import STYLES, CutInConfig
 from aa_viz.control.adaptive import ADAPTIVE
-from aa_viz.control.agent_evaluation import rollout_adaptive, rollout_agent
+from aa_viz.control.agent_evaluation import agent_shield, rollout_adaptive, rollout_agent
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.trainer import BEST
 from aa_viz.data.batches import TraceBatch, batch_traces
 from aa_viz.data.cut_ins import cut_ins_from_run
 from aa_viz.driving.cut_in_metrics import CUT_IN_METRICS, cut_in_metrics
 from aa_viz.predictors.evaluation import closed_loop
-from aa_viz.predictors.style_predictors import StylePredictors, load_predictors
+from aa_viz.predictors.style_predictors import load_predictors
 from aa_viz.runs import Run
 from aa_viz.styles.online import identify_by_rules
 from data_adapters.schema import ROLLOUT
@@ -28,17 +28,15 @@ ONLINE = "online"
 identification, not by a style of its own."""
 
 
-def agent_rollouts(
-    run: Run, style: str, batch: TraceBatch, preds: StylePredictors, device: str
-) -> list[pl.DataFrame]:
-    """ROLLOUT rows of the style's C-DRL and Ego_DRL agents (their first seed) on `batch`, with
-    the style's regressor and shield `preds`."""
+def agent_rollouts(run: Run, style: str, batch: TraceBatch, dnn, device: str) -> list[pl.DataFrame]:
+    """ROLLOUT rows of the style's C-DRL and Ego_DRL agents (their first seed) on `batch`."""
     frames = []
     for controller in AGENTS:
         seeds = trained_seeds(run, style, controller)
         if seeds:
             best = agent_folder(run, style, controller, seeds[0]) / BEST
-            result = rollout_agent(best, style, controller, batch, preds.dnn, device, preds.shield)
+            shield = agent_shield(run, style, best)
+            result = rollout_agent(best, style, controller, batch, dnn, device, shield)
             if result is not None:
                 frames.append(result[0])
     return frames
@@ -53,7 +51,7 @@ def cut_in_rollouts(
     for style in styles:
         preds = load_predictors(run, style)
         frames.append(closed_loop(batch, style, preds))
-        frames += agent_rollouts(run, style, batch, preds, device)
+        frames += agent_rollouts(run, style, batch, preds.dnn, device)
     seeds = trained_seeds(run, STYLES[0], "cdrl")
     if seeds:
         adaptive = rollout_adaptive(

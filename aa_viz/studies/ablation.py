@@ -126,9 +126,10 @@ COMBINATIONS = (
 )
 """Factors that helped, together, with the 5 seeds on which the targets are judged."""
 
-CHOSEN = COMBINATIONS[0]
+CHOSEN = COMBINATIONS[1]
 """The combination the quick profile uses (`study_targets` judges the targets on it): the
-residual actor and the best model by after-recovery RMSE."""
+shielded residual actor with corrections within +-0.5 m/s^2 and the best model by after-recovery
+RMSE."""
 
 STUDIES = (*FACTORS, *COMBINATIONS)
 """Every study of the ablation, in the table's order."""

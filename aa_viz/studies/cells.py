@@ -42,7 +42,8 @@ before its JSON, which marks it complete)."""
 class StyleInputs:
     """What every cell of one style reads: its train / val / test traces, the test traces' rows of
     `following` (human accelerations and gaps for the metrics) and the style's regressor files
-    (models/dnn_<style>.safetensors and .json, as bytes) and shield parameters."""
+    (models/dnn_<style>.safetensors and .json, as bytes) and, for agents that act on it, its shield
+    parameters fitted within the agents' action-change limit."""
 
     style: str
     train: TraceBatch
@@ -50,11 +51,14 @@ class StyleInputs:
     test: TraceBatch
     following: pl.DataFrame
     regressor: dict[str, bytes]
-    shield: ShieldParams
+    shield: ShieldParams | None = None
 
 
-def style_inputs(run: Run, style: str, needed_by: str = "aa-viz study") -> StyleInputs:
-    """The StyleInputs of `style` from the run folder (the driver reads them once)."""
+def style_inputs(
+    run: Run, style: str, needed_by: str = "aa-viz study", shield: bool = False
+) -> StyleInputs:
+    """The StyleInputs of `style` from the run folder (the driver reads them once), with its shield
+    parameters when `shield` (a cell acts on them: EnvConfig.action_space "shielded_residual")."""
     batches = style_batches(run, style, needed_by)
     ids = list(batches["test"].trace_ids)
     following = run.scan("following", needed_by).filter(pl.col("trace_id").is_in(ids)).collect()
@@ -67,9 +71,9 @@ def style_inputs(run: Run, style: str, needed_by: str = "aa-viz study") -> Style
                 str(path), "is missing", f"run `aa-viz train-regressors {run.path}` first"
             )
         files[path.name] = path.read_bytes()
-    shield = load_style_shield(run, style)
+    params = load_style_shield(run, style) if shield else None
     return StyleInputs(
-        style, batches["train"], batches["val"], batches["test"], following, files, shield
+        style, batches["train"], batches["val"], batches["test"], following, files, params
     )
 
 

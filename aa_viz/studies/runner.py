@@ -26,6 +26,7 @@ from typing import Any
 import polars as pl
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
+from aa_viz.control.env import needs_shield
 from aa_viz.control.trainer import METRICS
 from aa_viz.errors import InputError, OptionError
 from aa_viz.progress import Progress
@@ -310,7 +311,11 @@ def run_study(
         if options.resume or c not in pending
     }
     # every input is read before anything is written
-    inputs = {style: style_inputs(run, style) for style in dict.fromkeys(c.style for c in pending)}
+    shielded = {c.style for c in pending if needs_shield(jobs[c.key].env)}
+    inputs = {
+        style: style_inputs(run, style, shield=style in shielded)
+        for style in dict.fromkeys(c.style for c in pending)
+    }
     write_json(
         folder / SPEC,
         {
