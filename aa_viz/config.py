@@ -552,12 +552,6 @@ class EnvConfig:
     headways below omega + cost_margin, while violations are reported against omega. 0 is the paper;
     a few hundredths of a second keep a trained agent's brief dips (to 0.99 s, say) above omega. Our
     choice."""
-    avoidable_from: Literal["margin", "omega"] = "margin"
-    """when a cost below omega + cost_margin counts as avoidable (what the multiplier measures):
-    "margin", once the episode's headway has reached omega + cost_margin; "omega", once it has
-    reached omega itself, as the reported avoidable violations count, so that a trace that starts
-    too close, touches omega and sinks below it again costs the agent too. The same with a cost
-    margin of 0. Our choice; docs/sections/agents.md has the ablation."""
     headway_cap: float = 10.0
     """[s] the headway the agent observes (and the regressor receives) is capped here, so a nearly
     stopped ego (headway = gap / 0.1 m/s) does not feed huge inputs. Our choice."""

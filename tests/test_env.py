@@ -124,24 +124,6 @@ def test_cost_margin_tightens_the_cost_but_not_the_reported_violation():
     assert float(res.info["avoidable_violation"][0]) == 0.0
 
 
-@pytest.mark.parametrize("avoidable_from", ["margin", "omega"])
-def test_costs_count_as_avoidable_from_the_margin_or_from_omega(avoidable_from):
-    # starts at 1.2 s: above omega = 1 s, below omega + margin = 1.5 s; following the leader's
-    # acceleration keeps it in between, so every step costs 1 and none violates
-    near = batch_traces(following(n_traces=1, steps=40, headway0=1.2))
-    cfg = EnvConfig(cost_margin=0.5, avoidable_from=avoidable_from, max_delta_a=8.0)
-    env = BatchedCarFollowingEnv(near, HeadwaySeeker(), 1, cfg)
-    env.reset(traces=torch.tensor([0]))
-    out = run_episodes(env, lambda obs: obs[:, 0], torch.tensor([0]))  # a = lead_a
-    mask = out["mask"][0]
-    assert bool(((out["headway"][0] > 1.0) & (out["headway"][0] < 1.5))[mask].all())
-    assert bool((out["cost"][0][mask] == 1.0).all())
-    assert float(out["avoidable_violation"][0].sum()) == 0.0
-    counted = float(out["avoidable_cost"][0].sum())
-    # never at 1.5 s: nothing counts from the margin; from omega (reached at the start) all do
-    assert counted == (0.0 if avoidable_from == "margin" else float(mask.sum()))
-
-
 def test_unequal_lengths_end_at_each_trace_end(traces):
     env = BatchedCarFollowingEnv(traces, HeadwaySeeker(), 3)
     out = run_episodes(env, lambda obs: torch.zeros(len(obs)), torch.arange(3))

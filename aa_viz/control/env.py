@@ -166,8 +166,7 @@ class BatchedCarFollowingEnv:
     cost of a step is psi of the state it leads to (headway < omega + cost_margin, Eq. 6; the
     margin is 0 in the paper), info["violation"] whether that state is below omega itself (or a
     collision). A cost or violation is *avoidable* (info["avoidable_cost"],
-    info["avoidable_violation"]) once the episode has been at or above its threshold (for the
-    cost: omega + cost_margin, or omega with EnvConfig.avoidable_from "omega"): a trace that
+    info["avoidable_violation"]) once the episode has been at or above its threshold: a trace that
     starts too close must first recover, and the steps until then are costs the agent can shorten
     but not avoid. A collision always counts. `shield` (the style's ShieldParams) is needed for
     EnvConfig.action_space "shielded_residual" (action_origin).
@@ -341,8 +340,7 @@ class BatchedCarFollowingEnv:
         self.k, self.psi = keep(k, self.k), keep(c, self.psi)
         self._state_changed()
         violation = torch.where(collided, 1.0, cost(theta, self.violation_cfg))
-        counted = self.reached_omega if cfg.avoidable_from == "omega" else self.recovered
-        avoidable = torch.where(counted | collided, c, 0.0)
+        avoidable = torch.where(self.recovered | collided, c, 0.0)
         avoidable_violation = torch.where(self.reached_omega | collided, violation, 0.0)
         self.recovered = self.recovered | (active & (c == 0.0))
         self.reached_omega = self.reached_omega | (active & (violation == 0.0))
