@@ -40,6 +40,7 @@ BASE = (
     ("stored_action", "proposed"),
     ("agent_state", "eq7"),
     ("action_space", "acceleration"),
+    ("residual_bound", "4"),
 )
 """The settings the ablation varies, as the quick profile had them before it: every study passes
 them, so that `base` stays what it was whatever the profile's defaults are now."""
