@@ -17,6 +17,8 @@ from aa_viz.studies.ablation import (
     CHOSEN,
     COMBINATIONS,
     FACTORS,
+    LIMITED,
+    LIMITED_FORMAT,
     STUDIES,
     ablation_tables,
     markdown,
@@ -174,6 +176,10 @@ def test_the_committed_ablation_json_is_rendered_from_the_committed_records():
     assert rendered == json.loads((results / "ablation.json").read_text())
     for path in sorted((results / "ablation").glob("*.json")):
         record = json.loads(path.read_text())
+        if path.name == LIMITED:  # the DNN and the shield within the agents' limit
+            assert record["format"] == LIMITED_FORMAT and record["rows"], path
+            assert record["rows"] == rendered["within_limit"]
+            continue
         assert path.stem == record["study"] and record["per_seed"], path
 
 
