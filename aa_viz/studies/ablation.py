@@ -365,19 +365,20 @@ def _cell(r: dict[str, Any] | None) -> str:
 def _shield_cell(r: dict[str, Any] | None) -> str:
     if r is None:
         return "–"
-    return (
-        f"{_num(r['shield_rmse_after'])} · {_num(r['shield_avoidable_violations'], 0)} · "
-        f"jerk {_num(r['shield_rms_jerk'], 2)}"
+    return _reference_cell(
+        r["shield_rmse_after"], r["shield_avoidable_violations"], r["shield_rms_jerk"]
     )
 
 
 def _limited_cell(r: dict[str, Any] | None) -> str:
     if r is None:
         return "–"
-    return (
-        f"{_num(r['rmse_to_regressor_after'])} · {_num(r['avoidable_violations'], 0)} · "
-        f"jerk {_num(r['rms_jerk'], 2)}"
-    )
+    return _reference_cell(r["rmse_to_regressor_after"], r["avoidable_violations"], r["rms_jerk"])
+
+
+def _reference_cell(rmse: float | None, violations: float | None, jerk: float | None) -> str:
+    """A reference controller's cell: RMSE · avoidable violations · jerk."""
+    return f"{_num(rmse)} · {_num(violations, 0)} · jerk {_num(jerk, 2)}"
 
 
 def _num(value: float | None, digits: int = 3) -> str:
