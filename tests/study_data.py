@@ -12,7 +12,9 @@ import torch
 from agent_data import following
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
+from aa_viz.control.style_data import style_batches
 from aa_viz.predictors.regressor import FEATURES, Regressor
+from aa_viz.predictors.style_predictors import save_style_shield
 from aa_viz.runs import Run
 
 STYLES = ("aggressive", "normal")
@@ -52,7 +54,8 @@ CLI_OPTIONS = (
 
 def study_run(path: Path) -> Run:
     """following (9 traces of 20 to 60 samples), splits 5/2/2, shares that label 5 traces
-    normal and 4 aggressive, and an untrained regressor per style of STYLES."""
+    normal and 4 aggressive, and an untrained regressor per style of STYLES with its shield (as
+    train-regressors fits it, on the style's training traces)."""
     run = Run.create(path)
     table = following(n_traces=9, steps=60)
     run.write_table("following", table)
@@ -83,6 +86,7 @@ def study_run(path: Path) -> Run:
             torch.ones(len(FEATURES)),
         )
         model.save(run.subdir("models") / f"dnn_{style}.safetensors")
+        save_style_shield(run, style, model, style_batches(run, style)["train"])
     return run
 
 

@@ -22,12 +22,12 @@ from aa_viz.control.agent_evaluation import evaluate_controllers
 from aa_viz.control.checkpoint import load_state
 from aa_viz.control.pool import train_agents
 from aa_viz.control.seed_summary import summary
-from aa_viz.control.style_data import style_trace_ids
+from aa_viz.control.style_data import style_batches, style_trace_ids
 from aa_viz.control.trainer import measured_violations, selection_score, train_agent
 from aa_viz.data.batches import batch_traces
 from aa_viz.errors import OptionError
 from aa_viz.predictors.regressor import FEATURES, Regressor
-from aa_viz.predictors.shield import fit_shield, save_shield
+from aa_viz.predictors.style_predictors import save_style_shield
 from aa_viz.runs import Run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -171,12 +171,7 @@ def tiny_run(path: Path) -> Run:
         torch.ones(len(FEATURES)),
     )
     model.save(run.subdir("models") / "dnn_normal.safetensors")
-    train = batch_traces(table.filter(pl.col("trace_id").is_in(ids[:5])))
-    env = EnvConfig()
-    (params, grid), limited = fit_shield(train, model, env), fit_shield(train, model, env, 0.24)
-    save_shield(
-        run.path / "models" / "shield_normal.json", params, "normal", grid, (0.24, *limited)
-    )
+    save_style_shield(run, "normal", model, style_batches(run, "normal")["train"])
     return run
 
 

@@ -225,7 +225,6 @@ def fit_style_shield(
     """The style's shield parameters fitted on its training traces
     (aa_viz.predictors.shield.fit_shield), and those fitted within the agents' action-change limit
     (EnvConfig.max_delta_a), saved to `models/shield_<style>.json`; returns the first."""
-    path = model_path(run, "shield", style, ".json")
     train = style_batch(tags, trace_styles, splits, style, "train")
     if train is None:
         raise RunError(
@@ -233,6 +232,13 @@ def fit_style_shield(
             f"has no training traces labelled {style!r} to fit the shield on",
             "classify more data or drop the style",
         )
+    return save_style_shield(run, style, dnn, train)
+
+
+def save_style_shield(run: Run, style: str, dnn: Regressor, train: TraceBatch) -> ShieldParams:
+    """Fit the style's shield on its training traces `train`, without and within the agents'
+    action-change limit, and save both to `models/shield_<style>.json`; returns the first."""
+    path = model_path(run, "shield", style, ".json")
     env = EnvConfig()
     params, grid = fit_shield(train, dnn, env)
     limited = fit_shield(train, dnn, env, env.max_delta_a)
