@@ -20,11 +20,10 @@ import polars as pl
 from aa_viz.config import AGENT_PROFILES, STYLES, EnvConfig
 from aa_viz.control.agent_evaluation import regressor_accel, trace_metrics
 from aa_viz.control.seed_summary import PER_SEED, per_seed, seed_summary, targets_of
-from aa_viz.control.style_data import style_batches
+from aa_viz.control.style_data import load_regressor, load_style_shield, style_batches
 from aa_viz.driving.rollout import simulate
 from aa_viz.predictors.controllers import dnn_controller
 from aa_viz.predictors.shield import shield_controller
-from aa_viz.predictors.style_predictors import load_predictors, style_shield
 from aa_viz.runs import Run
 from aa_viz.studies.tables import STUDY, STUDY_FIGURES, STUDY_INTERVALS
 
@@ -244,17 +243,16 @@ def limited_reference(
         test = style_batches(run, style, "scripts/ablation.py within-limit")["test"]
         ids = list(test.trace_ids)
         following = run.scan("following").filter(pl.col("trace_id").is_in(ids)).collect()
-        preds = load_predictors(run, style)
-        shield = style_shield(run, style, preds.dnn, within_limit=True)
+        dnn, shield = load_regressor(run, style), load_style_shield(run, style)
         controllers = {
-            "dnn": dnn_controller(preds.dnn),
-            "shielded_dnn": shield_controller(preds.dnn, shield, env.dt),
+            "dnn": dnn_controller(dnn),
+            "shielded_dnn": shield_controller(dnn, shield, env.dt),
         }
         for name, controller in controllers.items():
             rollout = simulate(
-                test, controller, env.dt, style, name, preds.dnn, env, delta_limit=env.max_delta_a
+                test, controller, env.dt, style, name, dnn, env, delta_limit=env.max_delta_a
             )
-            a_pred = regressor_accel(rollout, following, preds.dnn, env)
+            a_pred = regressor_accel(rollout, following, dnn, env)
             frames.append(trace_metrics(rollout, following, a_pred))
     rows = per_seed(pl.concat(frames), (), PER_SEED).drop("seed", "lagrange")
     return {"format": LIMITED_FORMAT, "max_delta_a": env.max_delta_a, "rows": rows.to_dicts()}
