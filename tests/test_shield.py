@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import polars as pl
 import pytest
 import torch
 from agent_data import HeadwaySeeker, following
@@ -17,9 +18,12 @@ from aa_viz.driving import physics
 from aa_viz.driving.drive import drive
 from aa_viz.errors import ModelFileError
 from aa_viz.predictors.shield import (
+    CLOSE_CALL_MARGIN,
+    OlderShieldError,
     ShieldParams,
+    below_after_reaching,
+    best_shield,
     fit_shield,
-    has_within_limit,
     load_shield,
     save_shield,
     shield_bound,
@@ -102,19 +106,51 @@ def test_a_shield_within_the_action_limit_brakes_no_faster_than_the_limit():
     assert (params.omega, params.decay) == (grid["omega"][0], grid["decay"][0])
 
 
+def test_close_calls_count_dips_below_the_margin_after_reaching_it():
+    headway = torch.tensor([[0.9, 1.005, 1.02, 1.008, 0.998, 1.03]], dtype=torch.float64)
+    track = {"headway": headway, "gap": 10.0 * headway}
+    valid = torch.ones_like(headway, dtype=torch.bool)
+    below, reached = below_after_reaching(track, valid, 1.0)
+    assert (below & reached).tolist() == [[False, False, False, False, True, False]]
+    close, reached_close = below_after_reaching(track, valid, 1.0 + CLOSE_CALL_MARGIN)
+    # 1.008 and 0.998 are below 1.01 after 1.02 reached it; 0.9 and 1.005 came before
+    assert (close & reached_close).tolist() == [[False, False, False, True, True, False]]
+    track["gap"] = torch.tensor([[9.0, 10.0, 10.2, -0.1, 10.0, 10.3]], dtype=torch.float64)
+    collided, _ = below_after_reaching(track, valid, 1.0)
+    assert collided[0, 3]  # a collision is below any threshold
+
+
+def test_a_tie_on_violations_goes_to_fewer_close_calls_before_rmse():
+    grid = pl.DataFrame(
+        {
+            "omega": [1.05, 1.1, 1.3],
+            "decay": [0.05, 0.05, 0.05],
+            "avoidable_violations": [5, 5, 6],
+            "close_calls": [46, 6, 0],
+            "rmse_after": [0.064, 0.068, 0.01],
+            "margin": [0.05, 0.1, 0.3],
+        }
+    )
+    params, ranked = best_shield(grid)
+    assert params == ShieldParams(omega=1.1, decay=0.05)
+    assert ranked["omega"].to_list() == [1.1, 1.05, 1.3]
+
+
 def test_shield_file_round_trip_and_bad_files(tmp_path):
     traces = batch_traces(following(n_traces=2, steps=40))
     params, grid = fit_shield(traces, HeadwaySeeker(), EnvConfig())
     path = save_shield(tmp_path / "shield_normal.json", params, "normal", grid)
     assert load_shield(path) == params
-    assert not has_within_limit(path)
     with pytest.raises(ModelFileError, match="within_limit"):
         load_shield(path, within_limit=True)
     limited = ShieldParams(omega=1.05, decay=0.05)
     save_shield(path, params, "normal", grid, (0.24, limited, grid))
-    assert has_within_limit(path) and load_shield(path, within_limit=True) == limited
+    assert load_shield(path, within_limit=True) == limited
     assert load_shield(path) == params
     doc = json.loads(path.read_text())
+    path.write_text(json.dumps({**doc, "format": "aa-viz-shield/1"}))
+    with pytest.raises(OlderShieldError, match="earlier rule"):
+        load_shield(path)
     for broken in (
         {**doc, "format": "x"},
         {**doc, "params": {"omega": "far"}},

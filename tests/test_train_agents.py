@@ -5,6 +5,7 @@ tables."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -22,11 +23,13 @@ from aa_viz.control.agent_evaluation import evaluate_controllers
 from aa_viz.control.checkpoint import load_state
 from aa_viz.control.pool import train_agents
 from aa_viz.control.seed_summary import summary
-from aa_viz.control.style_data import style_batches, style_trace_ids
+from aa_viz.control.style_data import load_style_shield, style_batches, style_trace_ids
 from aa_viz.control.trainer import measured_violations, selection_score, train_agent
 from aa_viz.data.batches import batch_traces
-from aa_viz.errors import OptionError
+from aa_viz.errors import ModelFileError, OptionError
 from aa_viz.predictors.regressor import FEATURES, Regressor
+from aa_viz.predictors.shield import FORMAT as SHIELD_FORMAT
+from aa_viz.predictors.shield import load_shield
 from aa_viz.predictors.style_predictors import save_style_shield
 from aa_viz.runs import Run
 
@@ -200,6 +203,21 @@ CLI_OPTIONS = [
     "32",
     "--quiet",
 ]
+
+
+def test_a_shield_of_an_earlier_fit_rule_is_fitted_again_but_a_corrupt_one_is_an_error(tmp_path):
+    run = tiny_run(tmp_path / "run")
+    run.write_table("tags", run.read("following"))
+    path = run.path / "models" / "shield_normal.json"
+    fitted = load_shield(path, within_limit=True)
+    old = {"format": "aa-viz-shield/1", "style": "normal", "params": {"omega": 1.3, "decay": 0.4}}
+    path.write_text(json.dumps(old))
+    assert load_style_shield(run, "normal") == fitted
+    assert json.loads(path.read_text())["format"] == SHIELD_FORMAT
+    path.write_text("{not json")
+    with pytest.raises(ModelFileError, match="not valid JSON"):
+        load_style_shield(run, "normal")
+    assert path.read_text() == "{not json"
 
 
 def cli(run: Path, *extra: str) -> list[str]:

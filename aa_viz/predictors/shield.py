@@ -10,7 +10,9 @@ discrete CBF condition h(t + dt) >= (1 - decay) h(t) gives an upper bound on a:
 The shield applies min(a_dnn, bound) (then the usual limits [a_min, a_max]). Its two parameters,
 the kept headway omega_s = omega + margin [s] and decay in (0, 1], are chosen on the style's
 training traces only: the fewest avoidable violations (below omega after first reaching it), then
-the lowest RMSE to the regressor after recovery. A second set is fitted the same way with the
+the fewest close calls (the same count against omega + CLOSE_CALL_MARGIN: a tie on violations goes
+to the set that keeps a margin the leader's recorded-position noise cannot erase), then the lowest
+RMSE to the regressor after recovery. A second set is fitted the same way with the
 ego driven within the agents' action-change limit (EnvConfig.max_delta_a per step): the shield
 that a shielded residual agent acts on (aa_viz.control.env.action_origin), since a filter that
 brakes hard and late cannot be followed under that limit."""
@@ -34,8 +36,14 @@ from aa_viz.predictors.controllers import dnn_controller
 from aa_viz.predictors.model_files import read_model_json
 from data_adapters.io import write_text_atomic
 
-FORMAT = "aa-viz-shield/1"
-"""Marker in every shield JSON."""
+FORMAT = "aa-viz-shield/2"
+"""Marker in every shield JSON (2: fitted with close calls, and within the agents' limit)."""
+OLDER_FORMATS = ("aa-viz-shield/1",)
+"""Markers of shield JSONs fitted by an earlier rule: style_shield fits them again."""
+CLOSE_CALL_MARGIN = 0.01
+"""[s] the margin above omega that close calls are counted against. By measurement on the bundled
+sample: the leader's recorded position moves by up to 0.095 m (99th percentile) more or less than
+its recorded speed and acceleration say in one step, 0.007 s of headway at the ego's speed."""
 MARGINS = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3)
 """[s] candidate margins above omega for the kept headway omega_s. Our choice."""
 DECAYS = (0.02, 0.05, 0.1, 0.2, 0.4, 1.0)
@@ -111,14 +119,15 @@ def shield_scores(
     """Per parameter pair (omega_s, decay), driven together as one population on `batch` (within
     the action-change limit `delta_limit` [m/s^2 per step], None: none): the avoidable violations
     (steps below env.omega after the headway first reached it, collisions included) and the RMSE
-    [m/s^2] to the regressor after that point."""
+    [m/s^2] to the regressor after that point, and the close calls (the same count against
+    env.omega + CLOSE_CALL_MARGIN)."""
     omega = torch.tensor(omegas, dtype=torch.float64).reshape(-1, 1)
     decay = torch.tensor(decays, dtype=torch.float64).reshape(-1, 1)
     controller = shielded_controller(regressor, omega, decay, env.dt)
     track = drive(batch, controller, env.dt, env, population=len(omegas), delta_limit=delta_limit)
     valid = batch.mask & track["alive"]
-    below = (track["headway"] < env.omega) | (track["gap"] <= 0)
-    recovered = torch.cummax((~below & valid).to(torch.int64), dim=-1).values.bool() & valid
+    below, recovered = below_after_reaching(track, valid, env.omega)
+    close, reached_close = below_after_reaching(track, valid, env.omega + CLOSE_CALL_MARGIN)
     lead = leader_features(batch, slice(None))
     inputs = {name: value.expand_as(track["ego_v"]) for name, value in lead.items()}
     inputs |= {"ego_v": track["ego_v"], "headway": track["headway"].clamp(max=env.headway_cap)}
@@ -131,9 +140,20 @@ def shield_scores(
             "omega": omegas,
             "decay": decays,
             "avoidable_violations": (below & recovered).sum(dim=(1, 2)).numpy(),
+            "close_calls": (close & reached_close).sum(dim=(1, 2)).numpy(),
             "rmse_after": (err.sum(dim=(1, 2)) / n.clamp(min=1)).sqrt().numpy(),
         }
     )
+
+
+def below_after_reaching(
+    track: dict[str, torch.Tensor], valid: torch.Tensor, threshold: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per step of a drive `track`: below the headway `threshold` [s] (or collided), and at or
+    after the first `valid` step at or above it."""
+    below = (track["headway"] < threshold) | (track["gap"] <= 0)
+    reached = torch.cummax((~below & valid).to(torch.int64), dim=-1).values.bool() & valid
+    return below, reached
 
 
 def fit_shield(
@@ -143,14 +163,20 @@ def fit_shield(
     delta_limit: float | None = None,
 ) -> tuple[ShieldParams, pl.DataFrame]:
     """The grid MARGINS x DECAYS scored on `batch` (training traces; driven within `delta_limit`,
-    as shield_scores), and the best parameters: fewest avoidable violations, then lowest RMSE
-    after recovery, then the smallest margin."""
+    as shield_scores), and the best parameters (best_shield)."""
     pairs = list(product(MARGINS, DECAYS))
     omegas, decays = [env.omega + m for m, _ in pairs], [d for _, d in pairs]
     grid = shield_scores(batch, regressor, omegas, decays, env, delta_limit).with_columns(
         margin=pl.Series([m for m, _ in pairs])
     )
-    grid = grid.sort("avoidable_violations", "rmse_after", "margin", "decay")
+    return best_shield(grid)
+
+
+def best_shield(grid: pl.DataFrame) -> tuple[ShieldParams, pl.DataFrame]:
+    """The best parameters of a scored grid (shield_scores with a `margin` column): fewest
+    avoidable violations, then fewest close calls, then lowest RMSE after recovery, then the
+    smallest margin and decay; and the grid in that order."""
+    grid = grid.sort("avoidable_violations", "close_calls", "rmse_after", "margin", "decay")
     best = grid.row(0, named=True)
     return ShieldParams(omega=best["omega"], decay=best["decay"]), grid
 
@@ -181,19 +207,21 @@ def save_shield(
     return path
 
 
-def has_within_limit(path: Path) -> bool:
-    """Whether the shield JSON at `path` holds the parameters fitted within the limit."""
-    try:
-        return WITHIN_LIMIT in json.loads(path.read_text())
-    except (OSError, ValueError):
-        return False
+class OlderShieldError(ModelFileError):
+    """A shield JSON fitted by an earlier rule (OLDER_FORMATS)."""
 
 
 def load_shield(path: Path, within_limit: bool = False) -> ShieldParams:
     """The shield parameters saved at `path` (those fitted within the agents' action-change
-    limit with `within_limit`); ModelFileError for a missing or foreign file."""
+    limit with `within_limit`); ModelFileError for a missing or foreign file, OlderShieldError
+    for one of an earlier fit rule."""
     fix = "re-run `aa-viz train-regressors RUN` to fit the shield again"
-    doc = read_model_json(path, "shield", FORMAT, fix)
+    try:
+        doc = read_model_json(path, "shield", FORMAT, fix)
+    except ModelFileError as err:
+        if _format_of(path) in OLDER_FORMATS:
+            raise OlderShieldError(f"shield {path}", "was fitted by an earlier rule", fix) from err
+        raise
     if within_limit:
         doc = doc.get(WITHIN_LIMIT)
         if not isinstance(doc, dict):
@@ -206,3 +234,12 @@ def load_shield(path: Path, within_limit: bool = False) -> ShieldParams:
         return ShieldParams(**{k: float(v) for k, v in params.items()})
     except (TypeError, ValueError) as err:
         raise ModelFileError(f"shield {path}", f"has invalid params ({err})", fix) from err
+
+
+def _format_of(path: Path) -> object:
+    """The "format" entry of the JSON object at `path`, None if it has none or is unreadable."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    return doc.get("format") if isinstance(doc, dict) else None

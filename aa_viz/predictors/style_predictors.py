@@ -24,9 +24,9 @@ from aa_viz.predictors.gipps import GippsParams
 from aa_viz.predictors.idm import IDM_PRESETS, IDMParams
 from aa_viz.predictors.regressor import Regressor, train_regressor
 from aa_viz.predictors.shield import (
+    OlderShieldError,
     ShieldParams,
     fit_shield,
-    has_within_limit,
     load_shield,
     save_shield,
 )
@@ -204,11 +204,14 @@ def load_predictors(run: Run, style: str) -> StylePredictors:
 
 def style_shield(run: Run, style: str, dnn: Regressor, within_limit: bool = False) -> ShieldParams:
     """The style's shield parameters from `models/shield_<style>.json` (those fitted within the
-    agents' action-change limit with `within_limit`); a run from before the shield, or before
-    its within-limit fit, has both fitted on the training traces now (fit_style_shield)."""
+    agents' action-change limit with `within_limit`); a run from before the shield, or with one
+    fitted by an earlier rule, has it fitted on the training traces now (fit_style_shield)."""
     shield_json = model_path(run, "shield", style, ".json")
-    if shield_json.is_file() and (not within_limit or has_within_limit(shield_json)):
-        return load_shield(shield_json, within_limit)
+    if shield_json.is_file():
+        try:
+            return load_shield(shield_json, within_limit)
+        except OlderShieldError:
+            pass
     tags, trace_styles = run.read("tags", "aa-viz evaluate"), run.read("trace_styles")
     fit_style_shield(run, style, dnn, tags, trace_styles, ensure_splits(run))
     return load_shield(shield_json, within_limit)
