@@ -552,6 +552,12 @@ class EnvConfig:
     headways below omega + cost_margin, while violations are reported against omega. 0 is the paper;
     a few hundredths of a second keep a trained agent's brief dips (to 0.99 s, say) above omega. Our
     choice."""
+    margin_cost: float = 1.0
+    """[-] the agent's cost psi of a step at or above omega but below omega + cost_margin (a step
+    below omega costs 1, one at or above omega + cost_margin 0). 1: one threshold at omega +
+    cost_margin; 0.5: two levels, so the cost critic tells a step just above omega from one below
+    it, and an agent that is inside the margin anyway still pays for sinking under omega. Our
+    choice, by the ablation (docs/sections/agents.md)."""
     headway_cap: float = 10.0
     """[s] the headway the agent observes (and the regressor receives) is capped here, so a nearly
     stopped ego (headway = gap / 0.1 m/s) does not feed huge inputs. Our choice."""
@@ -622,6 +628,7 @@ class EnvConfig:
         )
         check_bound(self, "omega", HEADWAY, "give the safety headway in seconds (paper: 1)")
         check_range(self, "cost_margin", 0.0, HEADWAY.high, unit="s", fix="give s >= 0 (0)")
+        check_range(self, "margin_cost", 0.0, 1.0, fix="give a cost from 0 to 1 (1)")
         check_range(self, "headway_cap", 0.0, low_open=True, unit="s", fix="give s > 0 (10)")
         for name in ("limit_start_episode", "limit_ramp_episodes", "episode_steps"):
             check_range(self, name, 0, fix="give a whole number >= 0")
@@ -788,6 +795,7 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
             limit_ramp_episodes=100,
             episode_steps=250,
             cost_margin=0.05,
+            margin_cost=0.5,
             action_space="shielded_residual",
             residual_bound=0.5,
         ),

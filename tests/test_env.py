@@ -13,7 +13,13 @@ import torch
 from agent_data import HeadwaySeeker, following
 
 from aa_viz.config import EnvConfig
-from aa_viz.control.env import BatchedCarFollowingEnv, CarFollowingEnv, delta_a_limit, run_episodes
+from aa_viz.control.env import (
+    BatchedCarFollowingEnv,
+    CarFollowingEnv,
+    agent_cost,
+    delta_a_limit,
+    run_episodes,
+)
 from aa_viz.data.batches import batch_traces
 from aa_viz.driving.rewards import comfort, human_similarity
 
@@ -122,6 +128,28 @@ def test_cost_margin_tightens_the_cost_but_not_the_reported_violation():
     assert 1.0 < float(res.info["headway"][0]) < 1.1
     assert float(res.cost[0]) == 1.0 and float(res.info["violation"][0]) == 0.0
     assert float(res.info["avoidable_violation"][0]) == 0.0
+
+
+def test_two_level_cost_by_hand():
+    headway = torch.tensor([0.5, 0.999, 1.0, 1.02, 1.0499, 1.05, 3.0], dtype=torch.float64)
+    one_level = agent_cost(headway, EnvConfig(cost_margin=0.05))
+    assert one_level.tolist() == [1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0]  # Eq. 6 at 1.05 s
+    two_level = agent_cost(headway, EnvConfig(cost_margin=0.05, margin_cost=0.5))
+    assert two_level.tolist() == [1.0, 1.0, 0.5, 0.5, 0.5, 0.0, 0.0]
+    paper = agent_cost(headway, EnvConfig(margin_cost=0.5))  # no margin: Eq. 6 whatever the level
+    assert paper.tolist() == [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+
+def test_inside_the_margin_the_two_level_cost_is_the_cost_and_the_state():
+    near = batch_traces(following(n_traces=1, steps=30, headway0=1.05))
+    cfg = EnvConfig(cost_margin=0.1, margin_cost=0.5)
+    env = BatchedCarFollowingEnv(near, HeadwaySeeker(), 1, cfg)
+    obs = env.reset(traces=torch.tensor([0]))
+    assert float(obs[0, 5]) == 0.5
+    res = env.step(torch.tensor([0.0]))
+    assert 1.0 < float(res.info["headway"][0]) < 1.1
+    assert float(res.cost[0]) == 0.5 and float(res.obs[0, 5]) == 0.5
+    assert float(res.info["violation"][0]) == 0.0
 
 
 def test_unequal_lengths_end_at_each_trace_end(traces):

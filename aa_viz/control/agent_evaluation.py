@@ -26,7 +26,7 @@ from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.device import resolve_device
 from aa_viz.control.env import (
     action_origin,
-    agent_reward_config,
+    agent_cost,
     agent_state,
     commanded_acceleration,
     needs_shield,
@@ -36,7 +36,7 @@ from aa_viz.control.style_data import load_regressor, load_style_shield, style_b
 from aa_viz.control.trainer import BEST
 from aa_viz.data.batches import TraceBatch
 from aa_viz.driving.drive import FEATURES, Controller, predict
-from aa_viz.driving.rewards import RewardConfig, cost
+from aa_viz.driving.rewards import RewardConfig
 from aa_viz.driving.rollout import simulate
 from aa_viz.errors import ModelFileError
 from aa_viz.predictors.evaluation import evaluate_predictors
@@ -124,15 +124,14 @@ def agent_controller(
     shield: ShieldParams | None = None,
 ) -> Controller:
     """The agent's greedy policy as a closed-loop controller: its state (aa_viz.control.env.
-    agent_state, as in training) from the rollout's, psi at its own threshold omega + cost_margin.
+    agent_state, as in training) from the rollout's, psi its own (aa_viz.control.env.agent_cost).
     The action-change limit is the step's (drive with delta_limit=env.max_delta_a); the action is
     added to its origin (aa_viz.control.env.action_origin: the previous acceleration for an agent
     acting in Delta a, its style's `regressor`'s a_pred for a residual one, that through its
     style's `shield` for a shielded residual one)."""
-    reward_cfg = agent_reward_config(env)
 
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
-        obs = agent_state(s, cost(s["headway"], reward_cfg), env)
+        obs = agent_state(s, agent_cost(s["headway"], env), env)
         origin = action_origin(s, env, lambda: predict(regressor, s), shield)
         return commanded_acceleration(agent.act(obs, deterministic=True), origin)
 

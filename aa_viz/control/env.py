@@ -122,9 +122,18 @@ def actor_action(accel: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
 
 
 def agent_reward_config(cfg: EnvConfig) -> RewardConfig:
-    """The reward and cost parameters an agent trains and acts with: the cost threshold
-    omega + cost_margin."""
+    """The reward parameters an agent trains and acts with, its cost threshold omega +
+    cost_margin."""
     return RewardConfig(omega=cfg.omega + cfg.cost_margin)
+
+
+def agent_cost(headway: torch.Tensor, cfg: EnvConfig) -> torch.Tensor:
+    """The agent's cost psi [-] of headways [s]: 1 below omega, cfg.margin_cost from omega up to
+    omega + cost_margin, 0 from there (Eq. 6 with the margin; margin_cost 1 is Eq. 6 at omega +
+    cost_margin)."""
+    below = cost(headway, RewardConfig(omega=cfg.omega))
+    in_margin = cost(headway, agent_reward_config(cfg)) - below
+    return below + cfg.margin_cost * in_margin
 
 
 def delta_a_limit(cfg: EnvConfig, episodes_done: int) -> float:
@@ -163,10 +172,11 @@ class BatchedCarFollowingEnv:
     window (EnvConfig.episode_steps; truncated) or at a collision, gap <= 0 (terminated, cost 1);
     done slots stay frozen (`active` False) until `reset`.
     Reward r = r_h + r_c (Eq. 9-11) with a_pred from `regressor` at the ego's simulated state; the
-    cost of a step is psi of the state it leads to (headway < omega + cost_margin, Eq. 6; the
-    margin is 0 in the paper), info["violation"] whether that state is below omega itself (or a
-    collision). A cost or violation is *avoidable* (info["avoidable_cost"],
-    info["avoidable_violation"]) once the episode has been at or above its threshold: a trace that
+    cost of a step is psi of the state it leads to (agent_cost: Eq. 6 at omega + cost_margin, with
+    EnvConfig.margin_cost inside the margin; the margin is 0 in the paper), info["violation"]
+    whether that state is below omega itself (or a collision). A cost or violation is *avoidable*
+    (info["avoidable_cost"], info["avoidable_violation"]) once the episode has been at or above its
+    threshold (a cost of 0, omega): a trace that
     starts too close must first recover, and the steps until then are costs the agent can shorten
     but not avoid. A collision always counts. `shield` (the style's ShieldParams) is needed for
     EnvConfig.action_space "shielded_residual" (action_origin).
@@ -298,7 +308,7 @@ class BatchedCarFollowingEnv:
         self.ego_v[which] = self.traces["ego_v"][traces, start]
         self.prev_a[which] = self.traces["ego_a"][traces, start]
         _, theta = self._headway(self.k, self.ego_x, self.ego_v)
-        self.psi[which] = cost(theta, self.reward_cfg)[which]
+        self.psi[which] = agent_cost(theta, self.cfg)[which]
         self.recovered[which] = self.psi[which] == 0.0
         self.reached_omega[which] = cost(theta, self.violation_cfg)[which] == 0.0
         self.done[which] = False
@@ -327,7 +337,7 @@ class BatchedCarFollowingEnv:
         lead_next = tuple(self._at(name, k) for name in ("lead_x", "lead_length", "ego_length"))
         moved = advance(self.ego_x, self.ego_v, a, lead_next, cfg.dt)
         x, v, g, theta, collided = moved.x, moved.v, moved.gap, moved.headway, moved.collided
-        c = torch.where(collided, 1.0, cost(theta, self.reward_cfg))
+        c = torch.where(collided, 1.0, agent_cost(theta, self.cfg))
 
         def keep(new: torch.Tensor, old: torch.Tensor) -> torch.Tensor:
             return torch.where(active, new, old)

@@ -33,6 +33,7 @@ FORMAT = "aa-viz ablation 1"
 BASE = (
     ("violation_measure", "episode"),
     ("cost_margin", "0.05"),
+    ("margin_cost", "1"),
     ("target_entropy", "-1"),
     ("tune_alpha", "true"),
     ("selection", "return"),
@@ -123,13 +124,24 @@ COMBINATIONS = (
         (("action_space", "shielded_residual"), ("residual_bound", "0.5"), ("selection", "rmse")),
         seeds=5,
     ),
+    Factor(
+        "shielded-residual-two-level-cost",
+        "as above, and a step inside the cost margin costs 0.5, one below omega 1",
+        (
+            ("action_space", "shielded_residual"),
+            ("residual_bound", "0.5"),
+            ("selection", "rmse"),
+            ("margin_cost", "0.5"),
+        ),
+        seeds=5,
+    ),
 )
 """Factors that helped, together, with the 5 seeds on which the targets are judged."""
 
-CHOSEN = COMBINATIONS[1]
+CHOSEN = COMBINATIONS[2]
 """The combination the quick profile uses (`study_targets` judges the targets on it): the
-shielded residual actor with corrections within +-0.5 m/s^2 and the best model by after-recovery
-RMSE."""
+shielded residual actor with corrections within +-0.5 m/s^2, the best model by after-recovery
+RMSE, and the two-level cost."""
 
 STUDIES = (*FACTORS, *COMBINATIONS)
 """Every study of the ablation, in the table's order."""
