@@ -203,7 +203,7 @@ class Trainer:
         self.ep_cost += res.info["violation"]  # below omega itself (what is reported)
         self.ep_avoidable += res.info["avoidable_violation"]
         # below omega + margin (what lambda sees)
-        self.ep_avoidable_cost += res.info["avoidable_cost"]
+        self.ep_avoidable_cost += res.info["avoidable_cost"] > 0  # steps, whatever their cost
         self.ep_len += 1
         if learning:
             loop.update_credit += env.n / cfg.update_every
