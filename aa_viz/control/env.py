@@ -176,9 +176,9 @@ class BatchedCarFollowingEnv:
     EnvConfig.margin_cost inside the margin; the margin is 0 in the paper), info["violation"]
     whether that state is below omega itself (or a collision). A cost or violation is *avoidable*
     (info["avoidable_cost"], info["avoidable_violation"]) once the episode has been at or above its
-    threshold (a cost of 0, omega): a trace that
-    starts too close must first recover, and the steps until then are costs the agent can shorten
-    but not avoid. A collision always counts. `shield` (the style's ShieldParams) is needed for
+    threshold (omega + cost_margin for a cost, omega for a violation): a trace that starts too close
+    must first recover, and the steps until then are costs the agent can shorten but not avoid. A
+    collision always counts. `shield` (the style's ShieldParams) is needed for
     EnvConfig.action_space "shielded_residual" (action_origin).
     The controller state and a_pred of the slots' current state are worked out once and kept
     until the state changes (reset, step, load_state_dict).
