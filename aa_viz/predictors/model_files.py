@@ -22,15 +22,18 @@ from aa_viz.errors import ModelFileError, OptionError
 Config = TypeVar("Config")
 
 
-def read_model_json(path: Path, what: str, fmt: str, fix: str) -> dict[str, Any]:
-    """The JSON object at `path`, which must carry `"format": fmt`; ModelFileError otherwise."""
+def read_model_json(
+    path: Path, what: str, fmt: str, fix: str, older: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """The JSON object at `path`, which must carry `"format": fmt` (or one of the `older` formats,
+    for the caller to tell apart); ModelFileError otherwise."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as err:
         raise ModelFileError(f"{what} {path}", "does not exist", fix) from err
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
         raise ModelFileError(f"{what} {path}", f"is not valid JSON ({err})", fix) from err
-    if not isinstance(doc, dict) or doc.get("format") != fmt:
+    if not isinstance(doc, dict) or doc.get("format") not in (fmt, *older):
         raise ModelFileError(f"{what} {path}", f"is not an aa-viz {what} (no format {fmt!r})", fix)
     return doc
 

@@ -216,12 +216,9 @@ def load_shield(path: Path, within_limit: bool = False) -> ShieldParams:
     limit with `within_limit`); ModelFileError for a missing or foreign file, OlderShieldError
     for one of an earlier fit rule."""
     fix = "re-run `aa-viz train-regressors RUN` to fit the shield again"
-    try:
-        doc = read_model_json(path, "shield", FORMAT, fix)
-    except ModelFileError as err:
-        if _format_of(path) in OLDER_FORMATS:
-            raise OlderShieldError(f"shield {path}", "was fitted by an earlier rule", fix) from err
-        raise
+    doc = read_model_json(path, "shield", FORMAT, fix, older=OLDER_FORMATS)
+    if doc["format"] in OLDER_FORMATS:
+        raise OlderShieldError(f"shield {path}", "was fitted by an earlier rule", fix)
     if within_limit:
         doc = doc.get(WITHIN_LIMIT)
         if not isinstance(doc, dict):
@@ -234,12 +231,3 @@ def load_shield(path: Path, within_limit: bool = False) -> ShieldParams:
         return ShieldParams(**{k: float(v) for k, v in params.items()})
     except (TypeError, ValueError) as err:
         raise ModelFileError(f"shield {path}", f"has invalid params ({err})", fix) from err
-
-
-def _format_of(path: Path) -> object:
-    """The "format" entry of the JSON object at `path`, None if it has none or is unreadable."""
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
-        return None
-    return doc.get("format") if isinstance(doc, dict) else None
