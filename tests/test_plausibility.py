@@ -365,6 +365,20 @@ def test_option_errors_come_from_the_command_line_parser_too():
         config_from_args(EnvConfig, parser.parse_args(["--a-min", "5", "--a-max", "4"]))
 
 
+def test_a_switch_takes_true_or_false_and_refuses_anything_else(capsys):
+    parser = argparse.ArgumentParser()
+    add_config_options(parser, EnvConfig)
+    for text, value in (("true", True), ("On", True), ("0", False), ("false", False)):
+        assert (
+            config_from_args(EnvConfig, parser.parse_args(["--safety-layer", text])).safety_layer
+            is value
+        )
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--safety-layer", "maybe"])
+    err = capsys.readouterr().err
+    assert "--safety-layer" in err and "'maybe': expected true or false" in err
+
+
 def test_config_errors_pickle_with_their_field():
     import pickle
 

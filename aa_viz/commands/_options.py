@@ -28,6 +28,16 @@ def _parse_tuple(text: str, default: tuple) -> tuple:
         ) from err
 
 
+TRUE, FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
+
+
+def _parse_bool(text: str) -> bool:
+    word = text.strip().lower()
+    if word not in TRUE + FALSE:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected true or false")
+    return word in TRUE
+
+
 def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
     """Add one option per field of `cls` (defaults None: unset options keep the config default)."""
     docs = field_docs(cls)
@@ -40,7 +50,7 @@ def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str =
         help_text = f"{docs.get(f.name, '')} [default: {default}]".replace("%", "%%")
         kwargs: dict[str, Any] = {"dest": _dest(prefix, f.name), "default": None, "help": help_text}
         if isinstance(default, bool):
-            kwargs["type"] = lambda s: s.lower() in ("1", "true", "yes", "on")
+            kwargs["type"] = _parse_bool
         elif isinstance(default, tuple):
             kwargs["type"] = lambda s, d=default: _parse_tuple(s, d)
         elif typing.get_origin(hints.get(f.name)) is typing.Literal:
