@@ -595,6 +595,15 @@ class EnvConfig:
     outputs (the others ignore it): the default is a_max, any acceleration in range; a smaller
     one keeps the random exploration and the learnt policy near the regressor (or the shield).
     Our choice."""
+    safety_layer: bool = False
+    """lower every acceleration an agent commands to the largest one from which braking as fast
+    as the action-change limit allows keeps the headway at or above omega +
+    aa_viz.predictors.shield.CLOSE_CALL_MARGIN over the next 2 s, once it is at or above omega
+    (below omega, a trace that starts too close: no further below), the leader braking as it
+    does or holding its speed (aa_viz.control.env.safety_layer_bound): a safety layer on the
+    actions (Dalal et al. 2018), applied before the step's limits in training, validation and
+    evaluation alike. Off: the paper, the agent alone keeps the constraint. Our choice, by the
+    ablation (docs/sections/agents.md)."""
 
     def __post_init__(self) -> None:
         check_types(self)
@@ -784,8 +793,8 @@ class AgentTrainingConfig:
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
 # `quick` trains the three styles and Ego_DRL (aggressive) on the bundled sample in a few minutes,
-# with the shielded residual actor (corrections within +-0.5 m/s^2) and the best model by
-# after-recovery RMSE (docs/sections/agents.md, the ablation).
+# with the shielded residual actor (corrections within +-0.5 m/s^2), the two-level cost, the safety
+# layer and the best model by after-recovery RMSE (docs/sections/agents.md, the ablation).
 AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
     "quick": (
@@ -798,6 +807,7 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
             margin_cost=0.5,
             action_space="shielded_residual",
             residual_bound=0.5,
+            safety_layer=True,
         ),
         AgentTrainingConfig(
             episodes=600,

@@ -10,8 +10,11 @@ import math
 import pytest
 import torch
 from agent_data import HeadwaySeeker, following
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
+from aa_viz.control.agent_evaluation import agent_controller
 from aa_viz.control.agent_files import check_best
 from aa_viz.control.env import (
     LEAD_LAGS,
@@ -23,6 +26,7 @@ from aa_viz.control.env import (
     commanded_acceleration,
     obs_names,
     run_episodes,
+    safety_layer_bound,
 )
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.trainer import (
@@ -35,8 +39,9 @@ from aa_viz.control.trainer import (
 )
 from aa_viz.data.batches import batch_traces
 from aa_viz.driving.drive import drive, predict
+from aa_viz.driving.step import advance
 from aa_viz.errors import OptionError
-from aa_viz.predictors.shield import ShieldParams, shield_controller
+from aa_viz.predictors.shield import CLOSE_CALL_MARGIN, ShieldParams, shield_controller
 
 SMALL_SAC = SACConfig(actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=0)
 # The action-change limit is on from the first step, so a random action is mostly cut by it.
@@ -191,14 +196,17 @@ def no_a_pred() -> torch.Tensor:
 def test_a_delta_action_is_added_to_the_previous_acceleration():
     prev, delta = torch.tensor([0.5, -1.0, 3.9]), torch.tensor([0.2, -0.24, 0.1])
     cfg = EnvConfig(action_space="delta")
-    origin = action_origin({"prev_action": prev}, cfg, no_a_pred)
+    state = {"prev_action": prev}
+    origin = action_origin(state, cfg, no_a_pred)
     assert torch.equal(origin, prev)
-    assert commanded_acceleration(delta, origin).tolist() == pytest.approx([0.7, -1.24, 4.0])
+    assert commanded_acceleration(delta, origin, state, cfg).tolist() == pytest.approx(
+        [0.7, -1.24, 4.0]
+    )
     assert actor_action(torch.tensor([0.7, -1.24, 4.0]), origin).tolist() == pytest.approx(
         delta.tolist()
     )
-    zero = action_origin({"prev_action": prev}, EnvConfig(), no_a_pred)
-    assert torch.equal(commanded_acceleration(delta, zero), delta)
+    zero = action_origin(state, EnvConfig(), no_a_pred)
+    assert torch.equal(commanded_acceleration(delta, zero, state, EnvConfig()), delta)
     assert action_bound(cfg) == 0.24 and action_bound(EnvConfig()) == 4.0
 
 
@@ -225,9 +233,8 @@ def test_a_residual_action_is_added_to_the_regressors_acceleration():
     cfg = EnvConfig(action_space="residual")
     origin = action_origin(state, cfg, lambda: predict(HeadwaySeeker(), state))
     assert origin.tolist() == pytest.approx([1.5, -3.0])
-    assert commanded_acceleration(torch.tensor([-0.5, 1.0]), origin).tolist() == pytest.approx(
-        [1.0, -2.0]
-    )
+    commanded = commanded_acceleration(torch.tensor([-0.5, 1.0]), origin, state, cfg)
+    assert commanded.tolist() == pytest.approx([1.0, -2.0])
     assert actor_action(torch.tensor([1.5, -3.0]), origin).tolist() == pytest.approx([0.0, 0.0])
     assert action_bound(cfg) == 4.0
     assert action_bound(EnvConfig(action_space="residual", residual_bound=1.0)) == 1.0
@@ -244,11 +251,108 @@ def test_a_shielded_residual_action_is_added_to_the_shielded_regressors_accelera
     shield = ShieldParams(omega=1.0, decay=0.02)
     origin = action_origin(state, cfg, lambda: predict(HeadwaySeeker(), state), shield)
     assert origin.tolist() == pytest.approx([1.5, -6.25])
-    assert commanded_acceleration(torch.tensor([0.5, 1.0]), origin).tolist() == pytest.approx(
-        [2.0, -5.25]
-    )
+    commanded = commanded_acceleration(torch.tensor([0.5, 1.0]), origin, state, cfg)
+    assert commanded.tolist() == pytest.approx([2.0, -5.25])
     with pytest.raises(OptionError, match="action-space"):
         action_origin(state, cfg, lambda: predict(HeadwaySeeker(), state))
+
+
+def test_the_safety_layer_bound_by_hand():
+    # kept headway omega + 0.01 = 1.01 s, dt 0.08 s, braking ramp 0.24 m/s^2 per step, 25 steps.
+    # Both at 20 m/s, gap 20.2 m (on the level): a = 0 then braking keeps h >= 0, any a > 0
+    # drops it below after the first step, so the bound is 0.
+    # Gap 100 m, both at 20 m/s: the last step binds (t = 2 s): the ramp's sum_i (24.5 - i) i over
+    # i < 25 is 2450, so gap(25) = 100 + 0.24 * 0.0064 * 2450 = 103.7632 - a 2, v(25) = 20 - 0.24
+    # * 0.08 * 300 = 14.24 + 2 a; h = 103.7632 - 1.01 * 14.24 - a (2 + 2.02) >= 0: a <= 22.234
+    state = {
+        "gap": torch.tensor([20.2, 100.0], dtype=torch.float64),
+        "ego_v": torch.tensor([20.0, 20.0], dtype=torch.float64),
+        "rel_v": torch.zeros(2, dtype=torch.float64),
+        "lead_a": torch.zeros(2, dtype=torch.float64),
+    }
+    cfg = EnvConfig(action_space="shielded_residual", safety_layer=True)
+    bound = (103.7632 - 1.01 * 14.24) / 4.02
+    assert safety_layer_bound(state, cfg).tolist() == pytest.approx([0.0, bound], abs=1e-9)
+    origin, action = torch.tensor([2.0, 20.0]), torch.tensor([0.5, 0.5])
+    commanded = commanded_acceleration(action, origin, state, cfg)
+    assert commanded.tolist() == pytest.approx([0.0, 20.5], abs=1e-9)  # lowered / as asked
+    off = EnvConfig(action_space="shielded_residual")
+    assert commanded_acceleration(action, origin, state, off).tolist() == pytest.approx([2.5, 20.5])
+
+
+def ramp_barrier(start: float, state: dict, cfg: EnvConfig, lead_a: float) -> list[float] | None:
+    """The barrier gap - 1.01 v over the next 25 steps of the one step (advance) when the ego
+    brakes from `start` as fast as the change limit allows and the leader holds lead_a; None
+    when the ego comes to a stop."""
+    one = lambda x: torch.tensor([x], dtype=torch.float64)  # noqa: E731
+    length, dt = 4.5, cfg.dt
+    x, v = one(0.0), state["ego_v"].clone()
+    lead_x, lead_v = float(state["gap"]) + length, float(state["ego_v"] + state["rel_v"])
+    barrier = []
+    for k in range(25):
+        lead_x += lead_v * dt + 0.5 * lead_a * dt * dt
+        lead_v += lead_a * dt
+        moved = advance(
+            x, v, one(start - k * cfg.max_delta_a), (one(lead_x), one(length), one(length)), dt
+        )
+        x, v = moved.x, moved.v
+        if float(v) <= 0.0:
+            return None
+        barrier.append(float(moved.gap - (cfg.omega + CLOSE_CALL_MARGIN) * moved.v))
+    return barrier
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    ego_v=st.floats(15.0, 35.0),
+    headway=st.floats(0.6, 3.0),
+    rel_v=st.floats(-3.0, 3.0),
+    lead_a=st.floats(-2.0, 0.0),
+)
+def test_the_safety_layer_bound_is_the_largest_acceleration_braking_can_still_recover_from(
+    ego_v, headway, rel_v, lead_a
+):
+    # through the one step (advance), the leader braking as the state says: from the bound,
+    # braking as fast as the limit allows keeps the barrier at 1.01 s at or above 0 from a
+    # headway of 1 s up, and no lower than now below 1 s; from a bit more it does not
+    cfg = EnvConfig(safety_layer=True)
+    one = lambda x: torch.tensor([x], dtype=torch.float64)  # noqa: E731
+    state = {
+        "gap": one(headway * ego_v),
+        "ego_v": one(ego_v),
+        "rel_v": one(rel_v),
+        "lead_a": one(lead_a),
+    }
+    below = min(headway * ego_v - (cfg.omega + CLOSE_CALL_MARGIN) * ego_v, 0.0)
+    floor = 0.0 if headway >= cfg.omega else below  # from omega up: regain omega + 0.01 s
+    bound = float(safety_layer_bound(state, cfg))
+    barrier = ramp_barrier(bound, state, cfg, lead_a)
+    assume(barrier is not None)  # the ramp, not clipped at a_min, stops the ego: out of the model
+    assert min(barrier) >= floor - 1e-7
+    assert min(ramp_barrier(bound + 0.01, state, cfg, lead_a)) < floor
+
+
+def test_an_agent_pushing_at_the_safety_layer_never_drops_below_omega():
+    traces = batch_traces(following(n_traces=3, steps=120, headway0=1.5))
+    pushy = SACLagrangian(SACConfig(), EnvConfig(action_space="shielded_residual"), True)
+    with torch.no_grad():
+        pushy.actor.head.weight.zero_()
+        pushy.actor.head.bias.fill_(5.0)  # greedy action about +a_bound: always faster
+    shield = ShieldParams(omega=1.0, decay=1.0)
+
+    def headways(safety_layer: bool) -> torch.Tensor:
+        cfg = EnvConfig(action_space="shielded_residual", safety_layer=safety_layer)
+        controller = agent_controller(pushy, cfg, HeadwaySeeker(), shield)
+        track = drive(traces, controller, cfg.dt, cfg, delta_limit=cfg.max_delta_a)
+        return track["headway"][traces.mask & track["alive"]]
+
+    assert float(headways(False).min()) < 1.0  # the agent undoes the shield
+    assert float(headways(True).min()) >= 1.0
+    # validation steps the environment: the same layer, the same closest approach
+    cfg = EnvConfig(action_space="shielded_residual", safety_layer=True)
+    env = BatchedCarFollowingEnv(traces, HeadwaySeeker(), traces.n, cfg, shield=shield)
+    validated = evaluate_policy(pushy, env)["min_headway"]
+    assert validated == pytest.approx(float(headways(True).min()), abs=1e-9)
 
 
 @pytest.mark.parametrize("stored", ["proposed", "executed"])

@@ -39,6 +39,7 @@ def env_trajectory(traces, controller, limit: float) -> dict[str, list[torch.Ten
 LAGS = EnvConfig(agent_state="eq7_lead_lags")
 RESIDUAL = EnvConfig(action_space="residual")
 SHIELDED = EnvConfig(action_space="shielded_residual")
+SAFE = EnvConfig(action_space="shielded_residual", safety_layer=True)
 SHIELD = ShieldParams(omega=1.3, decay=0.1)
 
 
@@ -61,6 +62,10 @@ CONTROLLERS = {
     ),
     "agent_shielded_residual": (
         lambda: agent_controller(agent(SHIELDED), SHIELDED, HeadwaySeeker(), SHIELD),
+        CFG.max_delta_a,
+    ),
+    "agent_safety_layer": (
+        lambda: agent_controller(agent(SAFE), SAFE, HeadwaySeeker(), SHIELD),
         CFG.max_delta_a,
     ),
 }

@@ -133,7 +133,7 @@ def agent_controller(
     def act(s: dict[str, torch.Tensor]) -> torch.Tensor:
         obs = agent_state(s, agent_cost(s["headway"], env), env)
         origin = action_origin(s, env, lambda: predict(regressor, s), shield)
-        return commanded_acceleration(agent.act(obs, deterministic=True), origin)
+        return commanded_acceleration(agent.act(obs, deterministic=True), origin, s, env)
 
     return act
 

@@ -20,7 +20,7 @@ from aa_viz.driving.physics import gap, headway
 from aa_viz.driving.rewards import RewardConfig, comfort, cost, human_similarity
 from aa_viz.driving.step import advance, limit_action
 from aa_viz.errors import OptionError
-from aa_viz.predictors.shield import ShieldParams, shield_filter
+from aa_viz.predictors.shield import CLOSE_CALL_MARGIN, ShieldParams, shield_filter
 
 OBS_NAMES = ("lead_a", "headway", "ego_v", "rel_v", "prev_a", "psi")
 """State s(t) of Eq. 7: lead acceleration [m/s^2], headway theta [s], ego speed [m/s], relative
@@ -109,15 +109,53 @@ def action_origin(
     return shield_filter(pred, s, shield.omega, shield.decay, cfg.dt)
 
 
-def commanded_acceleration(action: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
-    """The acceleration [m/s^2] an actor's `action` asks for, added to its `origin`
-    (action_origin)."""
-    return origin + action
+LAYER_HORIZON = 25
+"""[steps] how far ahead safety_layer_bound looks: 2 s at dt 0.08 s, long enough for the
+agents' action-change limit (0.24 m/s^2 per step) to turn any acceleration into braking that
+matches a leader up to a few m/s slower. Our choice."""
+
+
+def safety_layer_bound(s: dict[str, torch.Tensor], cfg: EnvConfig) -> torch.Tensor:
+    """[m/s^2] EnvConfig.safety_layer's largest acceleration in the controller state `s`: the
+    largest a from which braking as fast as the action-change limit allows (a, a - max_delta_a,
+    a - 2 max_delta_a, ...) keeps the barrier h = gap - (omega + CLOSE_CALL_MARGIN) v at or above
+    a floor at each of the next LAYER_HORIZON steps, the leader keeping its acceleration when
+    braking and its speed otherwise. The floor is 0 where the headway is at or above omega now
+    (so from inside the margin the layer brakes until the level is regained: it is the recorded
+    leader's position noise that takes an ego there), and h now below omega (a trace that starts
+    too close: no lower than now, the recovery is the controller's). h(j) is linear in a, so the
+    bound is the least of the steps' bounds. The braking ramp is not clipped at a_min nor stopped
+    at standstill: beyond those the bound is optimistic."""
+    kept, dt, rate = cfg.omega + CLOSE_CALL_MARGIN, cfg.dt, cfg.max_delta_a
+    gap, v = s["gap"].unsqueeze(-1), s["ego_v"].unsqueeze(-1)
+    like = {"dtype": gap.dtype, "device": gap.device}
+    j = torch.arange(1, LAYER_HORIZON + 1, **like)  # steps ahead
+    i = torch.arange(LAYER_HORIZON, **like)  # the ramp's steps, a_i = a - i rate
+    before = i < j.unsqueeze(-1)  # [j, i]: step i is within the first j
+    ramp_x = ((j.unsqueeze(-1) - i - 0.5) * i * before).sum(-1)  # sum_i (j - i - 1/2) i
+    lead_brake = s["lead_a"].clamp(max=0.0).unsqueeze(-1)
+    t = j * dt
+    gap_j = gap + s["rel_v"].unsqueeze(-1) * t + 0.5 * lead_brake * t * t + rate * dt * dt * ramp_x
+    v_j = v - rate * dt * j * (j - 1) / 2
+    h = gap - kept * v
+    floor = torch.where(gap >= cfg.omega * v, 0.0, h.clamp(max=0.0))
+    per_a = 0.5 * t * t + kept * t  # how much h(j) falls per m/s^2 of a
+    return ((gap_j - kept * v_j - floor) / per_a).amin(dim=-1)
+
+
+def commanded_acceleration(
+    action: torch.Tensor, origin: torch.Tensor, s: dict[str, torch.Tensor], cfg: EnvConfig
+) -> torch.Tensor:
+    """The acceleration [m/s^2] an actor's `action` asks for in the controller state `s`: added
+    to its `origin` (action_origin), lowered to safety_layer_bound when cfg.safety_layer."""
+    accel = origin + action
+    return torch.minimum(accel, safety_layer_bound(s, cfg)) if cfg.safety_layer else accel
 
 
 def actor_action(accel: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:
-    """The actor's action that asks for the acceleration `accel` [m/s^2] from `origin`: the
-    inverse of commanded_acceleration (what the buffer stores of an executed action)."""
+    """The actor's action that asks for the acceleration `accel` [m/s^2] from `origin` (without
+    a safety layer: the inverse of commanded_acceleration; what the buffer stores of an executed
+    action)."""
     return accel - origin
 
 

@@ -76,7 +76,8 @@ def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[s
     env.limit = env.cfg.max_delta_a
 
     def policy(obs: torch.Tensor) -> torch.Tensor:
-        return commanded_acceleration(agent.act(obs, deterministic=True), env.action_origin())
+        action = agent.act(obs, deterministic=True)
+        return commanded_acceleration(action, env.action_origin(), env.controller_state(), env.cfg)
 
     out = run_episodes(env, policy, torch.arange(env.n))
     mask = out["mask"]
@@ -189,7 +190,7 @@ class Trainer:
             bound = self.agent.a_bound
             action = -bound + 2 * bound * torch.rand(env.n, dtype=torch.float64, device=self.device)
         origin = env.action_origin()
-        res = env.step(commanded_acceleration(action, origin))
+        res = env.step(commanded_acceleration(action, origin, env.controller_state(), env.cfg))
         executed = actor_action(res.info["accel"], origin)
         self.buffer.add(
             obs=self.obs,

@@ -41,6 +41,7 @@ BASE = (
     ("agent_state", "eq7"),
     ("action_space", "acceleration"),
     ("residual_bound", "4"),
+    ("safety_layer", "false"),
 )
 """The settings the ablation varies, as the quick profile had them before it: every study passes
 them, so that `base` stays what it was whatever the profile's defaults are now."""
@@ -135,13 +136,26 @@ COMBINATIONS = (
         ),
         seeds=5,
     ),
+    Factor(
+        "shielded-residual-safety-layer",
+        "as above, and a safety layer lowers each command to what braking within the change "
+        "limit can still recover from",
+        (
+            ("action_space", "shielded_residual"),
+            ("residual_bound", "0.5"),
+            ("selection", "rmse"),
+            ("margin_cost", "0.5"),
+            ("safety_layer", "true"),
+        ),
+        seeds=5,
+    ),
 )
 """Factors that helped, together, with the 5 seeds on which the targets are judged."""
 
-CHOSEN = COMBINATIONS[2]
+CHOSEN = COMBINATIONS[3]
 """The combination the quick profile uses (`study_targets` judges the targets on it): the
 shielded residual actor with corrections within +-0.5 m/s^2, the best model by after-recovery
-RMSE, and the two-level cost."""
+RMSE, the two-level cost and the safety layer."""
 
 STUDIES = (*FACTORS, *COMBINATIONS)
 """Every study of the ablation, in the table's order."""
