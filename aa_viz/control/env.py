@@ -121,11 +121,11 @@ def safety_layer_bound(s: dict[str, torch.Tensor], cfg: EnvConfig) -> torch.Tens
     a - 2 max_delta_a, ...) keeps the barrier h = gap - (omega + CLOSE_CALL_MARGIN) v at or above
     a floor at each of the next LAYER_HORIZON steps, the leader keeping its acceleration when
     braking and its speed otherwise. The floor is 0 where the headway is at or above omega now
-    (so from inside the margin the layer brakes until the level is regained: it is the recorded
-    leader's position noise that takes an ego there), and h now below omega (a trace that starts
-    too close: no lower than now, the recovery is the controller's). h(j) is linear in a, so the
-    bound is the least of the steps' bounds. The braking ramp is not clipped at a_min nor stopped
-    at standstill: beyond those the bound is optimistic."""
+    (inside the margin the layer brakes until the level is regained), and min(h, 0) where it is
+    below omega (a trace that starts too close: no lower than now; the recovery is the
+    controller's). h(j) is linear in a, so the bound is the least of the steps' bounds. The
+    braking ramp is not clipped at a_min nor stopped at standstill: beyond those the bound is
+    optimistic."""
     kept, dt, rate = cfg.omega + CLOSE_CALL_MARGIN, cfg.dt, cfg.max_delta_a
     gap, v = s["gap"].unsqueeze(-1), s["ego_v"].unsqueeze(-1)
     like = {"dtype": gap.dtype, "device": gap.device}
