@@ -5,6 +5,7 @@ One batched torch step serves N traces at once and the gymnasium env."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -126,21 +127,31 @@ def safety_layer_bound(s: dict[str, torch.Tensor], cfg: EnvConfig) -> torch.Tens
     controller's). h(j) is linear in a, so the bound is the least of the steps' bounds. The
     braking ramp is not clipped at a_min nor stopped at standstill: beyond those the bound is
     optimistic."""
-    kept, dt, rate = cfg.omega + CLOSE_CALL_MARGIN, cfg.dt, cfg.max_delta_a
+    kept = cfg.omega + CLOSE_CALL_MARGIN
     gap, v = s["gap"].unsqueeze(-1), s["ego_v"].unsqueeze(-1)
-    like = {"dtype": gap.dtype, "device": gap.device}
-    j = torch.arange(1, LAYER_HORIZON + 1, **like)  # steps ahead
-    i = torch.arange(LAYER_HORIZON, **like)  # the ramp's steps, a_i = a - i rate
-    before = i < j.unsqueeze(-1)  # [j, i]: step i is within the first j
-    ramp_x = ((j.unsqueeze(-1) - i - 0.5) * i * before).sum(-1)  # sum_i (j - i - 1/2) i
+    t, ramp_gap, ramp_v, per_a = _layer_ramp(cfg.dt, cfg.max_delta_a, kept, gap.dtype, gap.device)
     lead_brake = s["lead_a"].clamp(max=0.0).unsqueeze(-1)
-    t = j * dt
-    gap_j = gap + s["rel_v"].unsqueeze(-1) * t + 0.5 * lead_brake * t * t + rate * dt * dt * ramp_x
-    v_j = v - rate * dt * j * (j - 1) / 2
+    gap_j = gap + s["rel_v"].unsqueeze(-1) * t + 0.5 * lead_brake * t * t + ramp_gap
+    v_j = v - ramp_v
     h = gap - kept * v
     floor = torch.where(gap >= cfg.omega * v, 0.0, h.clamp(max=0.0))
-    per_a = 0.5 * t * t + kept * t  # how much h(j) falls per m/s^2 of a
     return ((gap_j - kept * v_j - floor) / per_a).amin(dim=-1)
+
+
+@functools.lru_cache(maxsize=8)
+def _layer_ramp(
+    dt: float, rate: float, kept: float, dtype: torch.dtype, device: torch.device
+) -> tuple[torch.Tensor, ...]:
+    """safety_layer_bound's constants over the LAYER_HORIZON steps j: the times t = j dt [s], what
+    the braking ramp adds to the gap [m] and takes from the ego's speed [m/s], and how much h(j)
+    falls per m/s^2 of the first acceleration."""
+    j = torch.arange(1, LAYER_HORIZON + 1, dtype=dtype, device=device)  # steps ahead
+    i = torch.arange(LAYER_HORIZON, dtype=dtype, device=device)  # the ramp's a_i = a - i rate
+    before = i < j.unsqueeze(-1)  # [j, i]: step i is within the first j
+    ramp_x = ((j.unsqueeze(-1) - i - 0.5) * i * before).sum(-1)  # sum_i (j - i - 1/2) i
+    t = j * dt
+    per_a = 0.5 * t * t + kept * t
+    return t, rate * dt * dt * ramp_x, rate * dt * j * (j - 1) / 2, per_a
 
 
 def commanded_acceleration(
