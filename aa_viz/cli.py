@@ -6,6 +6,7 @@ Ctrl+C does (cleanups run, finished parts are kept): exit code 128 + the signal 
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import contextlib
 import importlib
@@ -46,6 +47,12 @@ def _interrupt_children() -> None:
 
 
 _received: list[int] = []  # the stop signals received by this process
+_redeliveries: list[threading.Timer] = []  # interrupts lost in a callback, being delivered again
+_previous_unraisablehook: list = []  # the hooks stop_signals replaced, innermost last
+
+REDELIVERY_DELAY_S = 0.01
+"""How long after an interrupt was lost inside a callback it is delivered again [s]: long enough
+for that callback (a weakref callback of importlib's module locks, a __del__) to have returned."""
 
 
 def _stop(signum: int, frame: object) -> None:
@@ -63,16 +70,51 @@ def _interrupt_in_native_code(err: BaseException) -> bool:
     )
 
 
+def _redeliver_lost_interrupt(unraisable: sys.UnraisableHookArgs) -> None:
+    """sys.unraisablehook inside `stop_signals`: Python ignores an exception raised in some
+    callbacks (weakref callbacks, __del__), so Ctrl+C or a stop signal that lands in one would be
+    lost and the command would run on to the end. Deliver it again to the main thread a moment
+    later; every other exception goes to the previous hook."""
+    err = unraisable.exc_value
+    if not isinstance(err, KeyboardInterrupt):
+        _previous_unraisablehook[-1](unraisable)
+        return
+    signum = getattr(err, "signum", signal.SIGINT)
+    timer = threading.Timer(REDELIVERY_DELAY_S, _thread.interrupt_main, args=(signum,))
+    timer.daemon = True
+    _redeliveries.append(timer)
+    timer.start()
+
+
+def _cancel_redeliveries() -> int | None:
+    """Cancel the redeliveries not yet made; the signal of the last of them, if any."""
+    pending = [t for t in _redeliveries if t.is_alive()]
+    for timer in _redeliveries:
+        timer.cancel()
+    _redeliveries.clear()
+    return pending[-1].args[0] if pending else None
+
+
 @contextlib.contextmanager
 def stop_signals() -> Iterator[None]:
-    """While inside: STOP_SIGNALS raise Stopped (main thread only; elsewhere nothing changes)."""
+    """While inside: STOP_SIGNALS raise Stopped, and an interrupt lost inside a callback is raised
+    again (main thread only; elsewhere nothing changes)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {s: signal.signal(s, _stop) for s in STOP_SIGNALS}
+    _previous_unraisablehook.append(sys.unraisablehook)
+    sys.unraisablehook = _redeliver_lost_interrupt
     try:
         yield
+        late = _cancel_redeliveries()
+        if late is not None:  # lost just before the end: the command is still interrupted
+            if late == signal.SIGINT:
+                raise KeyboardInterrupt
+            _stop(late, None)
     finally:
+        _cancel_redeliveries()
+        sys.unraisablehook = _previous_unraisablehook.pop()
         for s, handler in previous.items():
             signal.signal(s, handler)
 

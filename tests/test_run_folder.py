@@ -418,6 +418,54 @@ def test_sigterm_and_sighup_clean_up_like_ctrl_c(launcher, tmp_path, signum):
     assert not staging_beside(out) and not out.exists()
 
 
+LOST_IN_A_CALLBACK = """
+import signal, sys, time, weakref
+from aa_viz.cli import stop_signals
+
+signum, then = int(sys.argv[1]), sys.argv[2]
+
+
+class Held:
+    pass
+
+
+def callback(ref):  # the signal's handler raises here, where Python ignores exceptions
+    signal.raise_signal(signum)
+
+
+try:
+    with stop_signals():
+        held = Held()
+        ref = weakref.ref(held, callback)
+        del held
+        if then == "keeps-running":
+            for _ in range(3000):
+                time.sleep(0.01)
+    print("ran to the end")
+except KeyboardInterrupt as err:
+    print(type(err).__name__, getattr(err, "signum", signal.SIGINT))
+"""
+
+
+@pytest.mark.parametrize("then", ["keeps-running", "ends-at-once"])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupt_that_lands_in_a_callback_still_stops_the_command(signum, then):
+    """Ctrl+C or SIGTERM handled inside a weakref callback (as in importlib's module locks, where
+    an ingest once swallowed one and ran to the end) is raised again in the main thread, also
+    when the command's block ends right after it."""
+    done = subprocess.run(
+        [sys.executable, "-c", LOST_IN_A_CALLBACK, str(int(signum)), then],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=ENV,
+        timeout=120,
+    )
+    name = "KeyboardInterrupt" if signum == signal.SIGINT else "Stopped"
+    assert done.stdout.split() == [name, str(int(signum))], done.stdout + done.stderr
+    assert "Exception ignored" not in done.stderr
+
+
 def test_a_dead_ingest_staging_folder_is_removed_by_the_next_ingest(launcher, tmp_path):
     start, wait = launcher
     out = tmp_path / "run"
