@@ -280,11 +280,15 @@ def test_the_safety_layer_bound_by_hand():
     assert commanded_acceleration(action, origin, state, off).tolist() == pytest.approx([2.5, 20.5])
 
 
+def one(x: float) -> torch.Tensor:
+    """A batch of one float64 value."""
+    return torch.tensor([x], dtype=torch.float64)
+
+
 def ramp_barrier(start: float, state: dict, cfg: EnvConfig, lead_a: float) -> list[float] | None:
     """The barrier gap - 1.01 v over the next 25 steps of the one step (advance) when the ego
     brakes from `start` as fast as the change limit allows and the leader holds lead_a; None
     when the ego comes to a stop."""
-    one = lambda x: torch.tensor([x], dtype=torch.float64)  # noqa: E731
     length, dt = 4.5, cfg.dt
     x, v = one(0.0), state["ego_v"].clone()
     lead_x, lead_v = float(state["gap"]) + length, float(state["ego_v"] + state["rel_v"])
@@ -316,7 +320,6 @@ def test_the_safety_layer_bound_is_the_largest_acceleration_braking_can_still_re
     # braking as fast as the limit allows keeps the barrier at 1.01 s at or above 0 from a
     # headway of 1 s up, and no lower than now below 1 s; from a bit more it does not
     cfg = EnvConfig(safety_layer=True)
-    one = lambda x: torch.tensor([x], dtype=torch.float64)  # noqa: E731
     state = {
         "gap": one(headway * ego_v),
         "ego_v": one(ego_v),
@@ -329,7 +332,8 @@ def test_the_safety_layer_bound_is_the_largest_acceleration_braking_can_still_re
     barrier = ramp_barrier(bound, state, cfg, lead_a)
     assume(barrier is not None)  # the ramp, not clipped at a_min, stops the ego: out of the model
     assert min(barrier) >= floor - 1e-7
-    assert min(ramp_barrier(bound + 0.01, state, cfg, lead_a)) < floor
+    above = ramp_barrier(bound + 0.01, state, cfg, lead_a)
+    assert above is not None and min(above) < floor
 
 
 def test_an_agent_pushing_at_the_safety_layer_never_drops_below_omega():

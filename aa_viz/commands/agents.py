@@ -31,18 +31,33 @@ def final_line(metrics: pl.DataFrame, style: str, controller: str) -> str:
     )
 
 
-def run_train_agents(args: argparse.Namespace) -> int:
-    run = Run.open(args.run)
+AgentConfigs = tuple[SACConfig, EnvConfig, AgentTrainingConfig]
+
+
+def agent_configs(args: argparse.Namespace) -> AgentConfigs:
+    """The --profile preset changed by the config options given (train-agents and study)."""
     sac_base, env_base, train_base = AGENT_PROFILES[args.profile]
-    sac_cfg = config_from_args(SACConfig, args, base=sac_base)
-    env_cfg = config_from_args(EnvConfig, args, base=env_base)
-    train_cfg = config_from_args(AgentTrainingConfig, args, base=train_base)
+    return (
+        config_from_args(SACConfig, args, base=sac_base),
+        config_from_args(EnvConfig, args, base=env_base),
+        config_from_args(AgentTrainingConfig, args, base=train_base),
+    )
+
+
+def check_agent_inputs(run: Run, command: str, force: bool) -> None:
+    """What training agents reads from RUN is there and up to date (train-agents and study)."""
     run.check(
-        "aa-viz train-agents",
+        command,
         {"following": TRACE_COLUMNS, "splits": SPLIT_COLUMNS, "trace_styles": LABEL_COLUMNS},
         folders=("models/dnn_*",),
-        force=args.force,
+        force=force,
     )
+
+
+def run_train_agents(args: argparse.Namespace) -> int:
+    run = Run.open(args.run)
+    sac_cfg, env_cfg, train_cfg = agent_configs(args)
+    check_agent_inputs(run, "aa-viz train-agents", args.force)
 
     recorder_for = None
     if args.record or args.connect:
@@ -70,6 +85,22 @@ def run_train_agents(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_profile_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--profile",
+        choices=sorted(AGENT_PROFILES),
+        default="quick",
+        help="preset of the settings below: quick (minutes, the demo) or paper (Table III as is)",
+    )
+
+
+def add_agent_config_options(parser: argparse.ArgumentParser) -> None:
+    """--force and one option per field of the three agent configs (train-agents and study)."""
+    add_force_option(parser)
+    for config in (SACConfig, EnvConfig, AgentTrainingConfig):
+        add_config_options(parser, config)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train-agents",
@@ -89,12 +120,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=STYLES,
         help="train only this style (repeatable; default: all three)",
     )
-    parser.add_argument(
-        "--profile",
-        choices=sorted(AGENT_PROFILES),
-        default="quick",
-        help="preset of the settings below: quick (minutes, the demo) or paper (Table III as is)",
-    )
+    add_profile_option(parser)
     parser.add_argument(
         "--resume", action="store_true", help="continue each agent from its last checkpoint"
     )
@@ -112,8 +138,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the viewer's gRPC URL for --connect, as in Rerun's own --url (default: %(default)s)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_force_option(parser)
-    add_config_options(parser, SACConfig)
-    add_config_options(parser, EnvConfig)
-    add_config_options(parser, AgentTrainingConfig)
+    add_agent_config_options(parser)
     parser.set_defaults(func=run_train_agents)

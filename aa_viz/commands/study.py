@@ -8,9 +8,12 @@ import argparse
 
 import polars as pl
 
-from aa_viz.commands._options import add_config_options, add_force_option, config_from_args
-from aa_viz.commands.models import LABEL_COLUMNS, SPLIT_COLUMNS, TRACE_COLUMNS
-from aa_viz.config import AGENT_PROFILES, AgentTrainingConfig, EnvConfig, SACConfig
+from aa_viz.commands.agents import (
+    add_agent_config_options,
+    add_profile_option,
+    agent_configs,
+    check_agent_inputs,
+)
 from aa_viz.runs import Run
 from aa_viz.studies.grid import ALIASES, cells, parse_grid, parse_styles
 from aa_viz.studies.runner import Session, StudyOptions, run_study
@@ -48,12 +51,7 @@ def summary_lines(summary: pl.DataFrame) -> list[str]:
 
 def run_study_command(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
-    sac_base, env_base, train_base = AGENT_PROFILES[args.profile]
-    base = (
-        config_from_args(SACConfig, args, base=sac_base),
-        config_from_args(EnvConfig, args, base=env_base),
-        config_from_args(AgentTrainingConfig, args, base=train_base),
-    )
+    base = agent_configs(args)
     train = base[2]
     grid = parse_grid(args.grid or [])
     study_cells = cells(
@@ -62,12 +60,7 @@ def run_study_command(args: argparse.Namespace) -> int:
         [train.seed + i for i in range(train.seeds)],
         grid,
     )
-    run.check(
-        "aa-viz study",
-        {"following": TRACE_COLUMNS, "splits": SPLIT_COLUMNS, "trace_styles": LABEL_COLUMNS},
-        folders=("models/dnn_*",),
-        force=args.force,
-    )
+    check_agent_inputs(run, "aa-viz study", args.force)
     options = StudyOptions(
         name=args.name or default_name(grid),
         address=args.address,
@@ -118,12 +111,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         f"threads and device ({', '.join(f'{k} for {v}' for k, v in ALIASES.items())}); networks "
         "as widths joined by x, e.g. actor_hidden=64x64x64,128x256x128",
     )
-    parser.add_argument(
-        "--profile",
-        choices=sorted(AGENT_PROFILES),
-        default="quick",
-        help="preset of the settings below: quick (minutes, the demo) or paper (Table III as is)",
-    )
+    add_profile_option(parser)
     parser.add_argument(
         "--address",
         metavar="ADDR",
@@ -137,8 +125,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--resume", action="store_true", help="continue unfinished cells from their checkpoints"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_force_option(parser)
-    add_config_options(parser, SACConfig)
-    add_config_options(parser, EnvConfig)
-    add_config_options(parser, AgentTrainingConfig)
+    add_agent_config_options(parser)
     parser.set_defaults(func=run_study_command)
