@@ -264,7 +264,8 @@ REPORT = "report"
 # --- running them ---------------------------------------------------------------------------
 def prepare(out: Path, resume: bool) -> Run:
     """The run folder: kept as it is with `resume`; an earlier demo's folder is emptied; any other
-    non-empty folder is refused (the demo never deletes what it did not write)."""
+    non-empty folder is refused, and so is a demo's folder holding studies (the demo never
+    deletes what it did not write)."""
     if resume or not out.exists() or not any(out.iterdir()):
         return Run.create(out)
     if not any(step.get("command") == DEMO for step in Run(out).manifest().get("steps", [])):
@@ -272,6 +273,13 @@ def prepare(out: Path, resume: bool) -> Run:
             f"--out {out}",
             "is a non-empty folder that no demo wrote",
             "give a new folder, or remove this one yourself",
+        )
+    studies = out / "studies"
+    if studies.is_dir() and any(studies.iterdir()):
+        raise OptionError(
+            f"--out {out}",
+            f"holds studies that aa-viz study wrote ({studies}), which a new demo would delete",
+            "move that folder elsewhere, give another --out, or continue this demo with --resume",
         )
     shutil.rmtree(out)
     return Run.create(out)

@@ -184,6 +184,22 @@ def test_a_new_demo_replaces_an_earlier_one_but_no_other_folder(tmp_path):
     assert (other / "notes.txt").read_text() == "keep me"
 
 
+def test_a_new_demo_keeps_the_studies_run_on_an_earlier_one(tmp_path, capsys):
+    earlier = Run.create(tmp_path / "demo")
+    earlier.record_step("demo")
+    cell = earlier.path / "studies" / "seeds" / "normal-cdrl-seed0"
+    cell.mkdir(parents=True)
+    (cell / "result.parquet").write_text("hours of training")
+    with pytest.raises(OptionError, match="holds studies"):
+        prepare(earlier.path, resume=False)
+    assert (cell / "result.parquet").read_text() == "hours of training"
+    assert main(["demo", "--out", str(earlier.path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--resume" in err[0] and "studies" in err[0]
+    assert prepare(earlier.path, resume=True).path == earlier.path
+    assert (cell / "result.parquet").is_file()
+
+
 def test_bad_options_exit_2_with_one_line(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path / "x"), "--source", "nope"]) == 2
     assert main(["demo", "--out", str(tmp_path / "x"), "--max-traces", "3"]) == 2

@@ -34,7 +34,7 @@ def final_line(metrics: pl.DataFrame, style: str, controller: str) -> str:
 AgentConfigs = tuple[SACConfig, EnvConfig, AgentTrainingConfig]
 
 
-def agent_configs(args: argparse.Namespace) -> AgentConfigs:
+def agent_configs_from_args(args: argparse.Namespace) -> AgentConfigs:
     """The --profile preset changed by the config options given (train-agents and study)."""
     sac_base, env_base, train_base = AGENT_PROFILES[args.profile]
     return (
@@ -56,7 +56,7 @@ def check_agent_inputs(run: Run, command: str, force: bool) -> None:
 
 def run_train_agents(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
-    sac_cfg, env_cfg, train_cfg = agent_configs(args)
+    sac_cfg, env_cfg, train_cfg = agent_configs_from_args(args)
     check_agent_inputs(run, "aa-viz train-agents", args.force)
 
     recorder_for = None

@@ -62,7 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run the whole pipeline end to end (ingest ... report) into one run folder",
         description="Ingest, classify, fit IDM-MAE/Gipps, train the regressors and the agents, "
         "evaluate, record .rrd files and build report.html into --out; print every artefact and "
-        "how to open it. An earlier demo's folder is replaced unless --resume.",
+        "how to open it. An earlier demo's folder is replaced unless --resume (refused while it "
+        "holds studies from aa-viz study).",
     )
     parser.add_argument(
         "--out", type=Path, default=DEFAULT_OUT, help=f"run folder [default: {DEFAULT_OUT}]"

@@ -11,7 +11,7 @@ import polars as pl
 from aa_viz.commands.agents import (
     add_agent_config_options,
     add_profile_option,
-    agent_configs,
+    agent_configs_from_args,
     check_agent_inputs,
 )
 from aa_viz.runs import Run
@@ -51,7 +51,7 @@ def summary_lines(summary: pl.DataFrame) -> list[str]:
 
 def run_study_command(args: argparse.Namespace) -> int:
     run = Run.open(args.run)
-    base = agent_configs(args)
+    base = agent_configs_from_args(args)
     train = base[2]
     grid = parse_grid(args.grid or [])
     study_cells = cells(
