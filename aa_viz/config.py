@@ -597,7 +597,7 @@ class EnvConfig:
     Our choice."""
     safety_layer: bool = False
     """lower every acceleration an agent commands to the largest one from which braking as fast
-    as the action-change limit allows keeps the headway at or above omega +
+    as the action-change limit allows, down to a_min, keeps the headway at or above omega +
     aa_viz.predictors.shield.CLOSE_CALL_MARGIN over the next 2 s, once it is at or above omega
     (below omega, a trace that starts too close: no further below), the leader braking as it
     does or holding its speed (aa_viz.control.env.safety_layer_bound): a safety layer on the

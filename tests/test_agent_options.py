@@ -10,7 +10,7 @@ import math
 import pytest
 import torch
 from agent_data import HeadwaySeeker, following
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
@@ -39,7 +39,7 @@ from aa_viz.control.trainer import (
 )
 from aa_viz.data.batches import batch_traces
 from aa_viz.driving.drive import drive, predict
-from aa_viz.driving.step import advance
+from aa_viz.driving.step import advance, limit_action
 from aa_viz.errors import OptionError
 from aa_viz.predictors.shield import CLOSE_CALL_MARGIN, ShieldParams, shield_controller
 
@@ -287,8 +287,8 @@ def one(x: float) -> torch.Tensor:
 
 def ramp_barrier(start: float, state: dict, cfg: EnvConfig, lead_a: float) -> list[float] | None:
     """The barrier gap - 1.01 v over the next 25 steps of the one step (advance) when the ego
-    brakes from `start` as fast as the change limit allows and the leader holds lead_a; None
-    when the ego comes to a stop."""
+    brakes from `start` as fast as the change limit allows, down to a_min, and the leader holds
+    lead_a; None when the ego comes to a stop."""
     length, dt = 4.5, cfg.dt
     x, v = one(0.0), state["ego_v"].clone()
     lead_x, lead_v = float(state["gap"]) + length, float(state["ego_v"] + state["rel_v"])
@@ -296,9 +296,8 @@ def ramp_barrier(start: float, state: dict, cfg: EnvConfig, lead_a: float) -> li
     for k in range(25):
         lead_x += lead_v * dt + 0.5 * lead_a * dt * dt
         lead_v += lead_a * dt
-        moved = advance(
-            x, v, one(start - k * cfg.max_delta_a), (one(lead_x), one(length), one(length)), dt
-        )
+        a = one(max(start - k * cfg.max_delta_a, cfg.a_min))
+        moved = advance(x, v, a, (one(lead_x), one(length), one(length)), dt)
         x, v = moved.x, moved.v
         if float(v) <= 0.0:
             return None
@@ -306,19 +305,20 @@ def ramp_barrier(start: float, state: dict, cfg: EnvConfig, lead_a: float) -> li
     return barrier
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(
-    ego_v=st.floats(15.0, 35.0),
+    ego_v=st.floats(12.0, 35.0),
     headway=st.floats(0.6, 3.0),
-    rel_v=st.floats(-3.0, 3.0),
-    lead_a=st.floats(-2.0, 0.0),
+    rel_v=st.floats(-15.0, 3.0),
+    lead_a=st.floats(-4.0, 0.0),
 )
+@example(ego_v=24.35, headway=51.68 / 24.35, rel_v=-14.57, lead_a=-3.07)  # a_min binds
 def test_the_safety_layer_bound_is_the_largest_acceleration_braking_can_still_recover_from(
     ego_v, headway, rel_v, lead_a
 ):
     # through the one step (advance), the leader braking as the state says: from the bound,
-    # braking as fast as the limit allows keeps the barrier at 1.01 s at or above 0 from a
-    # headway of 1 s up, and no lower than now below 1 s; from a bit more it does not
+    # braking as fast as the limit allows (down to a_min) keeps the barrier at 1.01 s at or above
+    # 0 from a headway of 1 s up, and no lower than now below 1 s; from a bit more it does not
     cfg = EnvConfig(safety_layer=True)
     state = {
         "gap": one(headway * ego_v),
@@ -329,11 +329,24 @@ def test_the_safety_layer_bound_is_the_largest_acceleration_braking_can_still_re
     below = min(headway * ego_v - (cfg.omega + CLOSE_CALL_MARGIN) * ego_v, 0.0)
     floor = 0.0 if headway >= cfg.omega else below  # from omega up: regain omega + 0.01 s
     bound = float(safety_layer_bound(state, cfg))
+    assume(bound > cfg.a_min)  # below: not even a_min throughout holds it (the next test)
     barrier = ramp_barrier(bound, state, cfg, lead_a)
-    assume(barrier is not None)  # the ramp, not clipped at a_min, stops the ego: out of the model
+    assume(barrier is not None)  # the ramp stops the ego: out of the model
     assert min(barrier) >= floor - 1e-7
     above = ramp_barrier(bound + 0.01, state, cfg, lead_a)
     assert above is not None and min(above) < floor
+
+
+def test_the_safety_layer_brakes_at_a_min_where_nothing_holds_the_level():
+    # both at 30 m/s, gap 30.3 m (on the level), closing at 10 m/s, both braking at a_min = -4:
+    # one step later the gap is 0.8 m shorter and v 0.32 m/s lower, h = -0.8 + 1.01 * 0.32 < 0
+    # whatever the ego does, so the layer asks for less than a_min and the car brakes at a_min
+    cfg = EnvConfig(action_space="shielded_residual", safety_layer=True)
+    state = {"gap": one(30.3), "ego_v": one(30.0), "rel_v": one(-10.0), "lead_a": one(-4.0)}
+    bound = float(safety_layer_bound(state, cfg))
+    assert bound < cfg.a_min
+    commanded = commanded_acceleration(one(0.5), one(0.0), state, cfg)
+    assert float(limit_action(commanded, one(-3.9), one(30.0), cfg, cfg.dt)) == cfg.a_min
 
 
 def test_an_agent_pushing_at_the_safety_layer_never_drops_below_omega():

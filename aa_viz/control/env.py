@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -118,40 +119,80 @@ matches a leader up to a few m/s slower. Our choice."""
 
 def safety_layer_bound(s: dict[str, torch.Tensor], cfg: EnvConfig) -> torch.Tensor:
     """[m/s^2] EnvConfig.safety_layer's largest acceleration in the controller state `s`: the
-    largest a from which braking as fast as the action-change limit allows (a, a - max_delta_a,
-    a - 2 max_delta_a, ...) keeps the barrier h = gap - (omega + CLOSE_CALL_MARGIN) v at or above
-    a floor at each of the next LAYER_HORIZON steps, the leader keeping its acceleration when
-    braking and its speed otherwise. The floor is 0 where the headway is at or above omega now
-    (inside the margin the layer brakes until the level is regained), and min(h, 0) where it is
-    below omega (a trace that starts too close: no lower than now; the recovery is the
-    controller's). h(j) is linear in a, so the bound is the least of the steps' bounds. The
-    braking ramp is not clipped at a_min nor stopped at standstill: beyond those the bound is
-    optimistic."""
+    largest a from which braking as fast as the action-change limit allows, down to a_min
+    (a, a - max_delta_a, a - 2 max_delta_a, ..., then a_min), keeps the barrier
+    h = gap - (omega + CLOSE_CALL_MARGIN) v at or above a floor at each of the next LAYER_HORIZON
+    steps, the leader keeping its acceleration when braking and its speed otherwise. The floor is
+    0 where the headway is at or above omega now (inside the margin the layer brakes until the
+    level is regained), and min(h, 0) where it is below omega (a trace that starts too close: no
+    lower than now; the recovery is the controller's). Where even braking at a_min throughout
+    cannot hold the floor, the bound is below a_min (brake as hard as the car can). h(j) falls
+    as a rises, linearly while the ramp's first j steps stay above a_min and piecewise linearly
+    below, so each step's bound is solved exactly and the bound is the least of them. The ramp is
+    not stopped at standstill: below a few m/s the bound is optimistic."""
     kept = cfg.omega + CLOSE_CALL_MARGIN
     gap, v = s["gap"].unsqueeze(-1), s["ego_v"].unsqueeze(-1)
-    t, ramp_gap, ramp_v, per_a = _layer_ramp(cfg.dt, cfg.max_delta_a, kept, gap.dtype, gap.device)
+    ramp = _layer_ramp(cfg.dt, cfg.max_delta_a, cfg.a_min, kept, gap.dtype, gap.device)
+    t = ramp.t
     lead_brake = s["lead_a"].clamp(max=0.0).unsqueeze(-1)
-    gap_j = gap + s["rel_v"].unsqueeze(-1) * t + 0.5 * lead_brake * t * t + ramp_gap
-    v_j = v - ramp_v
+    gap_j = gap + s["rel_v"].unsqueeze(-1) * t + 0.5 * lead_brake * t * t + ramp.gap
+    v_j = v - ramp.v
     h = gap - kept * v
     floor = torch.where(gap >= cfg.omega * v, 0.0, h.clamp(max=0.0))
-    return ((gap_j - kept * v_j - floor) / per_a).amin(dim=-1)
+    linear = (gap_j - kept * v_j - floor) / ramp.per_a  # the bounds of the unclipped ramp
+    room = gap_j - ramp.gap - kept * v - floor  # h(j) + what the ramp's braking takes from it
+    per_step = torch.where(linear >= ramp.unclipped_from, linear, _clipped(room, ramp))
+    return per_step.amin(dim=-1)
+
+
+def _clipped(room: torch.Tensor, ramp: LayerRamp) -> torch.Tensor:
+    """safety_layer_bound of each step j for the ramp clipped at a_min: the largest a where its
+    braking cost S_j(a) = sum_i w_ji max(a - i rate, a_min) is at most `room`. S_j is convex and
+    piecewise linear between the breakpoints a_min + m rate, so each segment's line lies under it
+    and meets `room` at or above the solution, the segment holding it exactly there: the solution
+    is the least of the lines' crossings (below a_min where even a_min throughout costs more)."""
+    return (room.unsqueeze(-1) * ramp.per_room + ramp.offsets).amin(dim=-1)
+
+
+class LayerRamp(NamedTuple):
+    """safety_layer_bound's constants over the LAYER_HORIZON steps j (last axis) and, for the
+    ramp clipped at a_min, its breakpoints a_min + m rate (axis m)."""
+
+    t: torch.Tensor  # [s] j dt
+    gap: torch.Tensor  # [m] what the unclipped ramp's braking adds to the gap by step j
+    v: torch.Tensor  # [m/s] what it takes from the ego's speed by step j
+    per_a: torch.Tensor  # [s^2] how much h(j) falls per m/s^2 of the first acceleration
+    unclipped_from: torch.Tensor  # [m/s^2] a_min + (j - 1) rate: from here up, no step clips
+    per_room: torch.Tensor  # [1/s^2] 1 / dS_j/da just above each breakpoint m, [j, m]
+    offsets: torch.Tensor  # [m/s^2] breakpoint m - S_j there / that slope: segment m's line
+    # meets `room` at room * per_room + offsets
 
 
 @functools.lru_cache(maxsize=8)
 def _layer_ramp(
-    dt: float, rate: float, kept: float, dtype: torch.dtype, device: torch.device
-) -> tuple[torch.Tensor, ...]:
-    """safety_layer_bound's constants over the LAYER_HORIZON steps j: the times t = j dt [s], what
-    the braking ramp adds to the gap [m] and takes from the ego's speed [m/s], and how much h(j)
-    falls per m/s^2 of the first acceleration."""
+    dt: float, rate: float, a_min: float, kept: float, dtype: torch.dtype, device: torch.device
+) -> LayerRamp:
+    """safety_layer_bound's constants, computed once per configuration. The weight of the ramp's
+    step i in h(j) is w_ji = (j - i - 1/2) dt^2 + kept dt (for i < j): what it moves the ego, and
+    what it changes the speed times kept."""
     j = torch.arange(1, LAYER_HORIZON + 1, dtype=dtype, device=device)  # steps ahead
     i = torch.arange(LAYER_HORIZON, dtype=dtype, device=device)  # the ramp's a_i = a - i rate
     before = i < j.unsqueeze(-1)  # [j, i]: step i is within the first j
     ramp_x = ((j.unsqueeze(-1) - i - 0.5) * i * before).sum(-1)  # sum_i (j - i - 1/2) i
     t = j * dt
-    per_a = 0.5 * t * t + kept * t
-    return t, rate * dt * dt * ramp_x, rate * dt * j * (j - 1) / 2, per_a
+    weights = ((j.unsqueeze(-1) - i - 0.5) * dt * dt + kept * dt) * before  # [j, i]
+    breaks = a_min + i * rate  # [m]
+    braking = (breaks.unsqueeze(-1) - i * rate).clamp(min=a_min)  # [m, i]: a_i at a = breaks[m]
+    slopes = weights @ (i <= i.unsqueeze(-1)).to(dtype).T  # [j, m]: steps 0..m unclipped above m
+    return LayerRamp(
+        t=t,
+        gap=rate * dt * dt * ramp_x,
+        v=rate * dt * j * (j - 1) / 2,
+        per_a=0.5 * t * t + kept * t,
+        unclipped_from=a_min + (j - 1) * rate,
+        per_room=1.0 / slopes,
+        offsets=breaks - (weights @ braking.T) / slopes,
+    )
 
 
 def commanded_acceleration(
