@@ -604,6 +604,13 @@ class EnvConfig:
     actions (Dalal et al. 2018), applied before the step's limits in training, validation and
     evaluation alike. Off: the paper, the agent alone keeps the constraint. Our choice, by the
     ablation (docs/sections/agents.md)."""
+    layer_cost: float = 0.0
+    """[-] with the safety layer, the agent's cost psi of a step whose executed acceleration the
+    layer lowered: the step costs the larger of psi and layer_cost, so the cost critic and the
+    multiplier see the layer's interventions (once the episode has recovered, as any cost) and the
+    agent learns to keep off the layer's bound rather than lean on it (shields that charge the
+    agent for their interventions, Alshiekh et al. 2018). 0: the layer's interventions are free.
+    Our choice, by the ablation (docs/sections/agents.md)."""
 
     def __post_init__(self) -> None:
         check_types(self)
@@ -638,6 +645,14 @@ class EnvConfig:
         check_bound(self, "omega", HEADWAY, "give the safety headway in seconds (paper: 1)")
         check_range(self, "cost_margin", 0.0, HEADWAY.high, unit="s", fix="give s >= 0 (0)")
         check_range(self, "margin_cost", 0.0, 1.0, fix="give a cost from 0 to 1 (1)")
+        check_range(self, "layer_cost", 0.0, 1.0, fix="give a cost from 0 to 1 (0)")
+        if self.layer_cost > 0 and not self.safety_layer:
+            _fail(
+                self,
+                "layer_cost",
+                "charges the safety layer's interventions, and the safety layer is off",
+                "give --safety-layer true with it, or --layer-cost 0",
+            )
         check_range(self, "headway_cap", 0.0, low_open=True, unit="s", fix="give s > 0 (10)")
         for name in ("limit_start_episode", "limit_ramp_episodes", "episode_steps"):
             check_range(self, name, 0, fix="give a whole number >= 0")

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import math
 
+import polars as pl
 import pytest
 import torch
 from agent_data import HeadwaySeeker, following
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
+from aa_viz.config import AgentTrainingConfig, ConfigValueError, EnvConfig, SACConfig
 from aa_viz.control.agent_evaluation import agent_controller
 from aa_viz.control.agent_files import check_best
 from aa_viz.control.env import (
@@ -347,6 +348,63 @@ def test_the_safety_layer_brakes_at_a_min_where_nothing_holds_the_level():
     assert bound < cfg.a_min
     commanded = commanded_acceleration(one(0.5), one(0.0), state, cfg)
     assert float(limit_action(commanded, one(-3.9), one(30.0), cfg, cfg.dt)) == cfg.a_min
+
+
+def test_a_step_the_safety_layer_lowered_costs_the_layer_cost_once_recovered():
+    # three slots at 1.1 s (recovered from the start), one at 0.8 s (still recovering), no
+    # change limit: slot 0 asks for 1 m/s^2 more than the layer's bound and is lowered to it;
+    # slot 1 asks for the bound itself; slot 2 is lowered too, but with the limit of 0.24 m/s^2
+    # per step both commands are cut to the same acceleration, so the layer changed nothing.
+    # A step at 1.1 s costs nothing of its own, so a lowered one costs layer_cost 0.5
+    high = following(n_traces=3, steps=40, headway0=1.1).filter(pl.col("trace_id") != "toy:2")
+    traces = batch_traces(
+        pl.concat(
+            [
+                high,
+                following(n_traces=1, steps=40, headway0=0.8).with_columns(
+                    trace_id=pl.lit("toy:low")
+                ),
+            ]
+        )
+    )
+    cfg = EnvConfig(action_space="shielded_residual", safety_layer=True, layer_cost=0.5)
+    env = BatchedCarFollowingEnv(
+        traces, HeadwaySeeker(), 4, cfg, shield=ShieldParams(omega=1.0, decay=1.0)
+    )
+    env.reset(traces=torch.tensor([0, 1, 0, 2]))
+    env.limit = cfg.a_max - cfg.a_min
+    bound = safety_layer_bound(env.controller_state(), cfg)
+    assert bool((bound < cfg.a_max - 1.0).all())  # the layer binds below a_max
+    proposed = bound + torch.tensor([1.0, 0.0, 1.0, 1.0], dtype=torch.float64)
+    commanded = commanded_acceleration(proposed, torch.zeros(4), env.controller_state(), cfg)
+    torch.testing.assert_close(commanded, bound)
+    res = env.step(commanded, proposed=proposed)
+    assert res.info["layer_lowered"].tolist() == [1.0, 0.0, 1.0, 1.0]
+    assert res.cost.tolist()[:3] == [0.5, 0.0, 0.5]
+    assert res.info["avoidable_cost"].tolist() == [0.5, 0.0, 0.5, 0.0]  # slot 3 still recovering
+    assert float(res.cost[3]) == 1.0  # below omega: the larger cost
+
+    env.reset(traces=torch.tensor([0, 1, 0, 2]))
+    env.limit = cfg.max_delta_a
+    cut = env.prev_a + 0.5  # both above the band: the step executes prev_a + 0.24 for both
+    res = env.step(cut, proposed=cut + 1.0)
+    assert res.info["layer_lowered"].tolist() == [0.0, 0.0, 0.0, 0.0]
+    assert res.cost.tolist()[:3] == [0.0, 0.0, 0.0]
+    free = BatchedCarFollowingEnv(
+        traces,
+        HeadwaySeeker(),
+        4,
+        EnvConfig(action_space="shielded_residual", safety_layer=True),
+        shield=ShieldParams(omega=1.0, decay=1.0),
+    )
+    free.reset(traces=torch.tensor([0, 1, 0, 2]))
+    free.limit = cfg.a_max - cfg.a_min
+    assert free.step(commanded, proposed=proposed).cost.tolist()[:3] == [0.0, 0.0, 0.0]
+
+
+def test_a_layer_cost_without_the_safety_layer_is_refused():
+    with pytest.raises(ConfigValueError, match=r"layer_cost.*--safety-layer true"):
+        EnvConfig(layer_cost=0.5)
 
 
 def test_an_agent_pushing_at_the_safety_layer_never_drops_below_omega():

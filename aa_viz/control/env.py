@@ -414,11 +414,22 @@ class BatchedCarFollowingEnv:
             self._a_pred = a_pred.to(torch.float64).reshape(-1)
         return self._a_pred
 
-    def step(self, action: torch.Tensor) -> StepResult:
+    def limited(self, accel: torch.Tensor) -> torch.Tensor:
+        """The acceleration [m/s^2] the next step executes for the command `accel` [N]: within
+        [a_min, a_max] and the previous one +- the current action-change limit."""
+        return limit_action(
+            accel.reshape(-1), self.prev_a, self.ego_v, self.cfg, self.cfg.dt, self.limit
+        )
+
+    def step(self, action: torch.Tensor, proposed: torch.Tensor | None = None) -> StepResult:
         """Apply accelerations `action` [N] through the one step of aa_viz.driving.step (limits
-        with the current action-change limit, Eq. 12, gap, headway, collision)."""
+        with the current action-change limit, Eq. 12, gap, headway, collision). `proposed` [N]:
+        what the actor asked for before the safety layer lowered it to `action`
+        (commanded_acceleration); where the step would have executed more, info["layer_lowered"]
+        is 1 and the step costs at least EnvConfig.layer_cost."""
         cfg, active = self.cfg, ~self.done
-        a = limit_action(action.reshape(-1), self.prev_a, self.ego_v, cfg, cfg.dt, self.limit)
+        a = self.limited(action)
+        lowered = torch.zeros_like(a) if proposed is None else (self.limited(proposed) > a).double()
         a_pred = self.predicted_acceleration()
         jerk = (a - self.prev_a) / cfg.dt
         r_h, r_c = human_similarity(a - a_pred, self.reward_cfg), comfort(jerk, self.reward_cfg)
@@ -427,7 +438,9 @@ class BatchedCarFollowingEnv:
         lead_next = tuple(self._at(name, k) for name in ("lead_x", "lead_length", "ego_length"))
         moved = advance(self.ego_x, self.ego_v, a, lead_next, cfg.dt)
         x, v, g, theta, collided = moved.x, moved.v, moved.gap, moved.headway, moved.collided
-        c = torch.where(collided, 1.0, agent_cost(theta, self.cfg))
+        c = torch.where(collided, 1.0, agent_cost(theta, self.cfg)).maximum(
+            lowered * cfg.layer_cost
+        )
 
         def keep(new: torch.Tensor, old: torch.Tensor) -> torch.Tensor:
             return torch.where(active, new, old)
@@ -459,6 +472,7 @@ class BatchedCarFollowingEnv:
             "avoidable_cost": avoidable,
             "violation": violation,
             "avoidable_violation": avoidable_violation,
+            "layer_lowered": lowered,
         }
         return StepResult(
             obs=self.observe(),

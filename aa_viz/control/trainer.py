@@ -190,7 +190,8 @@ class Trainer:
             bound = self.agent.a_bound
             action = -bound + 2 * bound * torch.rand(env.n, dtype=torch.float64, device=self.device)
         origin = env.action_origin()
-        res = env.step(commanded_acceleration(action, origin, env.controller_state(), env.cfg))
+        commanded = commanded_acceleration(action, origin, env.controller_state(), env.cfg)
+        res = env.step(commanded, proposed=origin + action)
         executed = actor_action(res.info["accel"], origin)
         self.buffer.add(
             obs=self.obs,

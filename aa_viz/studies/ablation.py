@@ -42,6 +42,7 @@ BASE = (
     ("action_space", "acceleration"),
     ("residual_bound", "4"),
     ("safety_layer", "false"),
+    ("layer_cost", "0"),
 )
 """The settings the ablation varies, as the quick profile had them before it: every study passes
 them, so that `base` stays what it was whatever the profile's defaults are now."""
@@ -146,6 +147,19 @@ COMBINATIONS = (
             ("selection", "rmse"),
             ("margin_cost", "0.5"),
             ("safety_layer", "true"),
+        ),
+        seeds=5,
+    ),
+    Factor(
+        "shielded-residual-layer-cost",
+        "as above, and a step the safety layer lowered costs 0.5",
+        (
+            ("action_space", "shielded_residual"),
+            ("residual_bound", "0.5"),
+            ("selection", "rmse"),
+            ("margin_cost", "0.5"),
+            ("safety_layer", "true"),
+            ("layer_cost", "0.5"),
         ),
         seeds=5,
     ),
