@@ -609,8 +609,10 @@ class EnvConfig:
     layer lowered: the step costs the larger of psi and layer_cost, so the cost critic and the
     multiplier see the layer's interventions (once the episode has recovered, as any cost) and the
     agent learns to keep off the layer's bound rather than lean on it (shields that charge the
-    agent for their interventions, Alshiekh et al. 2018). 0: the layer's interventions are free.
-    Our choice, by the ablation (docs/sections/agents.md)."""
+    agent for their interventions, Alshiekh et al. 2018). 0: the layer's interventions are free;
+    the default, since on the bundled sample 0.5 trained the same aggressive agents (the layer
+    lowered only steps the cost margin already charged). Our choice, by the ablation
+    (docs/sections/agents.md)."""
 
     def __post_init__(self) -> None:
         check_types(self)
