@@ -177,6 +177,7 @@ class NumpyCarFollowingEnv(gym.Env):
             "avoidable_cost": c if self.recovered or collided else 0.0,
             "violation": violation,
             "avoidable_violation": violation if self.reached_omega or collided else 0.0,
+            "layer_lowered": 0.0,  # no safety layer here (EnvConfig.safety_layer off)
             "cost": c,
         }
         self.recovered = self.recovered or c == 0.0
