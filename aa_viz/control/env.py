@@ -426,10 +426,14 @@ class BatchedCarFollowingEnv:
         with the current action-change limit, Eq. 12, gap, headway, collision). `proposed` [N]:
         what the actor asked for before the safety layer lowered it to `action`
         (commanded_acceleration); where the step would have executed more, info["layer_lowered"]
-        is 1 and the step costs at least EnvConfig.layer_cost."""
+        is 1 and the step costs at least EnvConfig.layer_cost. Without the safety layer nothing is
+        lowered, and `proposed` is not looked at."""
         cfg, active = self.cfg, ~self.done
         a = self.limited(action)
-        lowered = torch.zeros_like(a) if proposed is None else (self.limited(proposed) > a).double()
+        if proposed is None or not cfg.safety_layer:
+            lowered = torch.zeros_like(a)
+        else:
+            lowered = (self.limited(proposed) > a).double()
         a_pred = self.predicted_acceleration()
         jerk = (a - self.prev_a) / cfg.dt
         r_h, r_c = human_similarity(a - a_pred, self.reward_cfg), comfort(jerk, self.reward_cfg)
