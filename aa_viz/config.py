@@ -772,6 +772,13 @@ class AgentTrainingConfig:
     "rmse" the lowest after-recovery RMSE to the regressor (the headline metric; the return
     saturates once r_h is near its maximum). Our choice; docs/sections/agents.md has the
     ablation."""
+    unsafe_ties: Literal["first", "key"] = "first"
+    """which evaluation is the best model when none is safe, among those with the fewest
+    avoidable violations: "first" the earliest, "key" the best by `selection`. It matters where a
+    validation trace holds violations that no controller avoids (a leader record whose gap jumps
+    by a frame's travel, as in one aggressive validation trace of the bundled sample): there no
+    evaluation is safe, and "first" keeps whichever came first with the fewest. Our choice;
+    docs/sections/agents.md has the ablation."""
     seed: int = 0
     """seed of torch's generator (environment traces, exploration, mini-batches)."""
     seeds: int = 1

@@ -5,6 +5,7 @@ Each against hand-computed values or the invariant it promises."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import polars as pl
@@ -31,6 +32,7 @@ from aa_viz.control.env import (
 )
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.trainer import (
+    Loop,
     Trainer,
     evaluate_policy,
     mean_rmse,
@@ -95,6 +97,35 @@ def test_selection_by_rmse_prefers_the_closest_safe_model():
     assert by_return == [unsafe, close, rewarding]
 
 
+def test_with_no_safe_evaluation_the_tie_rule_picks_among_the_fewest_violations():
+    first_nine = {"return": 5.0, "rmse_to_regressor_after": 0.30, "avoidable_violations": 9}
+    closer_nine = {"return": 1.0, "rmse_to_regressor_after": 0.25, "avoidable_violations": 9}
+    closest_ten = {"return": 9.0, "rmse_to_regressor_after": 0.20, "avoidable_violations": 10}
+    evals = [closest_ten, first_nine, closer_nine]  # in training order
+
+    def best(selection, ties, among):
+        return max(among, key=lambda m: selection_score(m, selection, ties))  # first of equals
+
+    assert best("rmse", "first", evals) is first_nine
+    assert best("rmse", "key", evals) is closer_nine
+    assert best("return", "key", evals) is first_nine
+    safe = {"return": -50.0, "rmse_to_regressor_after": 0.9, "avoidable_violations": 0}
+    assert best("rmse", "key", [*evals, safe]) is safe
+    assert selection_score(closer_nine, "rmse", "key") == (-9.0, -0.25)
+    with pytest.raises(OptionError, match="--unsafe-ties"):
+        selection_score(safe, "rmse", "last")
+
+
+def test_a_checkpoint_with_the_older_one_number_score_resumes_its_best_model():
+    unsafe = Loop.from_state({"episodes": 300, "best_score": -1e6 * (1.0 + 9)})
+    safe = Loop.from_state({"episodes": 300, "best_score": -0.25})
+    assert (unsafe.best_violations, unsafe.best_key) == (9.0, -math.inf)
+    assert (safe.best_violations, safe.best_key) == (0.0, -0.25)
+    assert Loop.from_state(dataclasses.asdict(Loop(best_violations=2.0, best_key=1.5))) == Loop(
+        best_violations=2.0, best_key=1.5
+    )
+
+
 def test_the_best_model_is_the_one_the_selection_names(tmp_path):
     import polars as pl
 
@@ -105,7 +136,7 @@ def test_the_best_model_is_the_one_the_selection_names(tmp_path):
     sac = SACConfig(
         actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=5, update_every=2
     )
-    for selection in ("return", "rmse"):
+    for selection, ties in (("return", "first"), ("rmse", "key")):
         folder = tmp_path / selection
         metrics = train_agent(
             traces,
@@ -114,11 +145,11 @@ def test_the_best_model_is_the_one_the_selection_names(tmp_path):
             folder,
             sac,
             LIMITED,
-            AgentTrainingConfig(**{**cfg.__dict__, "selection": selection}),
+            AgentTrainingConfig(**{**cfg.__dict__, "selection": selection, "unsafe_ties": ties}),
             progress=False,
         )
         evals = metrics.filter(pl.col("kind") == "eval").to_dicts()
-        best = max(evals, key=lambda m: selection_score(m, selection))
+        best = max(evals, key=lambda m: selection_score(m, selection, ties))
         assert load_state(folder / "best")["episode"] == best["episode"]
         assert all(not math.isnan(m["rmse_to_regressor_after"]) for m in evals)
 

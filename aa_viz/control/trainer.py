@@ -67,7 +67,20 @@ class Loop:
     update_credit: float = 0.0
     next_eval: int = 0
     next_checkpoint: int = 0
-    best_score: float = -math.inf
+    best_violations: float = math.inf  # the best model's selection_score: its violations,
+    best_key: float = -math.inf  # and its key
+
+    @classmethod
+    def from_state(cls, doc: dict) -> Loop:
+        """The counters as a checkpoint holds them; one written before the score was a pair kept
+        one number, -1e6 * (1 + violations) for an unsafe best model, else its key."""
+        doc = dict(doc)
+        if "best_score" in doc:
+            score = doc.pop("best_score")
+            unsafe = score <= -1e6
+            doc["best_violations"] = -score / 1e6 - 1.0 if unsafe else 0.0
+            doc["best_key"] = -math.inf if unsafe else score
+        return cls(**doc)
 
 
 def evaluate_policy(agent: SACLagrangian, env: BatchedCarFollowingEnv) -> dict[str, float]:
@@ -107,21 +120,27 @@ def mean_rmse(squared_error: torch.Tensor, where: torch.Tensor) -> float:
     return float(per_trace[steps > 0].mean()) if bool((steps > 0).any()) else math.nan
 
 
-def selection_score(metrics: dict[str, float], selection: str = "return") -> float:
-    """Best-model key (higher is better), safety first (Sec. IV-D: "after ensuring the safety
-    constraint is met, the agent tries to maximize the reward"): among models without avoidable
-    violations on the validation traces, the evaluation return ("return") or minus the
-    after-recovery RMSE to the regressor ("rmse", AgentTrainingConfig.selection); a model with
-    some ranks below all of those, by how many it has."""
-    count = metrics["avoidable_violations"]
-    if count:
-        return -1e6 * (1.0 + count)
+def selection_score(
+    metrics: dict[str, float], selection: str = "return", unsafe_ties: str = "first"
+) -> tuple[float, float]:
+    """Best-model key, a pair compared in order (higher is better), safety first (Sec. IV-D:
+    "after ensuring the safety constraint is met, the agent tries to maximize the reward"): minus
+    the avoidable violations on the validation traces, then the evaluation return ("return") or
+    minus the after-recovery RMSE to the regressor ("rmse", AgentTrainingConfig.selection). So a
+    model with some ranks below every safe one, by how many; among equally unsafe ones the key
+    decides when `unsafe_ties` is "key", and none outranks the first when it is "first" (their
+    key is -inf; AgentTrainingConfig.unsafe_ties)."""
     if selection == "return":
-        return metrics["return"]
-    if selection == "rmse":
+        key = metrics["return"]
+    elif selection == "rmse":
         rmse = metrics["rmse_to_regressor_after"]
-        return -1e5 if math.isnan(rmse) else -rmse
-    raise OptionError(f"--selection {selection}", "is not a selection", "use return or rmse")
+        key = -1e5 if math.isnan(rmse) else -rmse
+    else:
+        raise OptionError(f"--selection {selection}", "is not a selection", "use return or rmse")
+    if unsafe_ties not in ("first", "key"):
+        raise OptionError(f"--unsafe-ties {unsafe_ties}", "is not a tie rule", "use first or key")
+    count = float(metrics["avoidable_violations"])
+    return (-count, -math.inf if count and unsafe_ties == "first" else key)
 
 
 def measured_violations(avoidable: torch.Tensor, steps: torch.Tensor, measure: str) -> torch.Tensor:
@@ -271,9 +290,9 @@ class Trainer:
                 "delta_a_limit": self.env_cfg.max_delta_a,
             }
         )
-        score = selection_score(metrics, self.train_cfg.selection)
-        if score > self.loop.best_score:
-            self.loop.best_score = score
+        score = selection_score(metrics, self.train_cfg.selection, self.train_cfg.unsafe_ties)
+        if score > (-self.loop.best_violations, self.loop.best_key):
+            self.loop.best_violations, self.loop.best_key = -score[0], score[1]
             save_state(
                 self.folder / BEST,
                 {
@@ -339,7 +358,7 @@ class Trainer:
                 f"does not fit these options ({first_line(err)})",
                 "resume with the options it was trained with, or train afresh without --resume",
             ) from err
-        self.loop = Loop(**state["loop"])
+        self.loop = Loop.from_state(state["loop"])
         torch.set_rng_state(state["rng"])
         if self.cuda and "cuda_rng" in state:
             torch.cuda.set_rng_state(state["cuda_rng"], self.device)

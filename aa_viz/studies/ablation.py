@@ -43,6 +43,7 @@ BASE = (
     ("residual_bound", "4"),
     ("safety_layer", "false"),
     ("layer_cost", "0"),
+    ("unsafe_ties", "first"),
 )
 """The settings the ablation varies, as the quick profile had them before it: every study passes
 them, so that `base` stays what it was whatever the profile's defaults are now."""
@@ -160,6 +161,20 @@ COMBINATIONS = (
             ("margin_cost", "0.5"),
             ("safety_layer", "true"),
             ("layer_cost", "0.5"),
+        ),
+        seeds=5,
+    ),
+    Factor(
+        "shielded-residual-unsafe-ties",
+        "the safety layer's combination, and when no evaluation is safe, the lowest RMSE among "
+        "those with the fewest avoidable violations, not the first of them",
+        (
+            ("action_space", "shielded_residual"),
+            ("residual_bound", "0.5"),
+            ("selection", "rmse"),
+            ("margin_cost", "0.5"),
+            ("safety_layer", "true"),
+            ("unsafe_ties", "key"),
         ),
         seeds=5,
     ),
