@@ -818,7 +818,8 @@ class AgentTrainingConfig:
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
 # `quick` trains the three styles and Ego_DRL (aggressive) on the bundled sample in a few minutes,
 # with the shielded residual actor (corrections within +-0.5 m/s^2), the two-level cost, the safety
-# layer and the best model by after-recovery RMSE (docs/sections/agents.md, the ablation).
+# layer and the best model by after-recovery RMSE, also among equally unsafe evaluations when none
+# is safe (docs/sections/agents.md, the ablation).
 AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
     "quick": (
@@ -839,6 +840,7 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
             checkpoint_every=100,
             ego_drl_styles=("aggressive",),
             selection="rmse",
+            unsafe_ties="key",
         ),
     ),
 }

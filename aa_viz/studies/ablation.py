@@ -181,10 +181,11 @@ COMBINATIONS = (
 )
 """Factors that helped, together, with the 5 seeds on which the targets are judged."""
 
-CHOSEN = COMBINATIONS[3]
+CHOSEN = COMBINATIONS[5]
 """The combination the quick profile uses (`study_targets` judges the targets on it): the
 shielded residual actor with corrections within +-0.5 m/s^2, the best model by after-recovery
-RMSE, the two-level cost and the safety layer."""
+RMSE (among equally unsafe evaluations too, when none is safe), the two-level cost and the safety
+layer."""
 
 STUDIES = (*FACTORS, *COMBINATIONS)
 """Every study of the ablation, in the table's order."""
