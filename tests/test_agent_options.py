@@ -154,6 +154,30 @@ def test_the_best_model_is_the_one_the_selection_names(tmp_path):
         assert all(not math.isnan(m["rmse_to_regressor_after"]) for m in evals)
 
 
+def test_when_no_evaluation_is_safe_the_trainer_keeps_the_tie_rules_pick(tmp_path):
+    from aa_viz.control.checkpoint import load_state
+
+    traces = batch_traces(following(n_traces=3, steps=40, headway0=1.4))
+    # validation egos start just above 1 s behind a slower leader: every policy dips below omega
+    val = batch_traces(following(n_traces=2, steps=40, headway0=1.02, lead_speed=19.0))
+    cfg = AgentTrainingConfig(episodes=30, n_envs=4, eval_every=5, checkpoint_every=1000)
+    sac = SACConfig(
+        actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=5, update_every=2
+    )
+    picked = {}
+    for ties in ("first", "key"):
+        train = dataclasses.replace(cfg, selection="rmse", unsafe_ties=ties)
+        metrics = train_agent(
+            traces, val, HeadwaySeeker(), tmp_path / ties, sac, LIMITED, train, progress=False
+        )
+        evals = metrics.filter(pl.col("kind") == "eval").to_dicts()
+        assert all(m["avoidable_violations"] > 0 for m in evals)
+        best = max(evals, key=lambda m: selection_score(m, "rmse", ties))
+        picked[ties] = load_state(tmp_path / ties / "best")["episode"]
+        assert picked[ties] == best["episode"]
+    assert picked["first"] != picked["key"]  # equally unsafe evaluations, the rules differ
+
+
 @pytest.mark.parametrize("tune", [True, False])
 def test_a_fixed_temperature_stays_at_its_initial_value(tune):
     torch.manual_seed(0)
