@@ -6,6 +6,7 @@ Each against hand-computed values or the invariant it promises."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import polars as pl
@@ -119,11 +120,10 @@ def test_with_no_safe_evaluation_the_tie_rule_picks_among_the_fewest_violations(
 def test_a_checkpoint_with_the_older_one_number_score_resumes_its_best_model():
     unsafe = Loop.from_state({"episodes": 300, "best_score": -1e6 * (1.0 + 9)})
     safe = Loop.from_state({"episodes": 300, "best_score": -0.25})
-    assert (unsafe.best_violations, unsafe.best_key) == (9.0, -math.inf)
-    assert (safe.best_violations, safe.best_key) == (0.0, -0.25)
-    assert Loop.from_state(dataclasses.asdict(Loop(best_violations=2.0, best_key=1.5))) == Loop(
-        best_violations=2.0, best_key=1.5
-    )
+    assert unsafe.best_score == (-9.0, -math.inf)
+    assert safe.best_score == (0.0, -0.25)
+    saved = json.loads(json.dumps(dataclasses.asdict(Loop(best_score=(-2.0, 1.5)))))
+    assert Loop.from_state(saved) == Loop(best_score=(-2.0, 1.5))  # the JSON list back as a pair
 
 
 def test_the_best_model_is_the_one_the_selection_names(tmp_path):

@@ -67,19 +67,18 @@ class Loop:
     update_credit: float = 0.0
     next_eval: int = 0
     next_checkpoint: int = 0
-    best_violations: float = math.inf  # the best model's selection_score: its violations,
-    best_key: float = -math.inf  # and its key
+    best_score: tuple[float, float] = (-math.inf, -math.inf)  # the best model's selection_score
 
     @classmethod
     def from_state(cls, doc: dict) -> Loop:
-        """The counters as a checkpoint holds them; one written before the score was a pair kept
-        one number, -1e6 * (1 + violations) for an unsafe best model, else its key."""
+        """The counters as a checkpoint holds them (best_score as a JSON list); one written before
+        the score was a pair kept one number, -1e6 * (1 + violations) for an unsafe best model,
+        else its key."""
         doc = dict(doc)
-        if "best_score" in doc:
-            score = doc.pop("best_score")
-            unsafe = score <= -1e6
-            doc["best_violations"] = -score / 1e6 - 1.0 if unsafe else 0.0
-            doc["best_key"] = -math.inf if unsafe else score
+        score = doc.get("best_score", cls.best_score)
+        if isinstance(score, int | float):
+            score = (score / 1e6 + 1.0, -math.inf) if score <= -1e6 else (0.0, score)
+        doc["best_score"] = (float(score[0]), float(score[1]))
         return cls(**doc)
 
 
@@ -291,8 +290,8 @@ class Trainer:
             }
         )
         score = selection_score(metrics, self.train_cfg.selection, self.train_cfg.unsafe_ties)
-        if score > (-self.loop.best_violations, self.loop.best_key):
-            self.loop.best_violations, self.loop.best_key = -score[0], score[1]
+        if score > self.loop.best_score:
+            self.loop.best_score = score
             save_state(
                 self.folder / BEST,
                 {
