@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from aa_viz.config import AgentTrainingConfig, ConfigValueError, EnvConfig, SACConfig
 from aa_viz.control.agent_evaluation import agent_controller
 from aa_viz.control.agent_files import check_best
+from aa_viz.control.checkpoint import load_state
 from aa_viz.control.env import (
     LEAD_LAGS,
     OBS_NAMES,
@@ -126,16 +127,15 @@ def test_a_checkpoint_with_the_older_one_number_score_resumes_its_best_model():
     assert Loop.from_state(saved) == Loop(best_score=(-2.0, 1.5))  # the JSON list back as a pair
 
 
+SELECTION_TRAIN = AgentTrainingConfig(episodes=30, n_envs=4, eval_every=5, checkpoint_every=1000)
+SELECTION_SAC = SACConfig(
+    actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=5, update_every=2
+)
+"""A run of six evaluations, long enough for the selection rules to pick different ones."""
+
+
 def test_the_best_model_is_the_one_the_selection_names(tmp_path):
-    import polars as pl
-
-    from aa_viz.control.checkpoint import load_state
-
     traces = batch_traces(following(n_traces=3, steps=40, headway0=1.4))
-    cfg = AgentTrainingConfig(episodes=30, n_envs=4, eval_every=5, checkpoint_every=1000)
-    sac = SACConfig(
-        actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=5, update_every=2
-    )
     for selection, ties in (("return", "first"), ("rmse", "key")):
         folder = tmp_path / selection
         metrics = train_agent(
@@ -143,9 +143,9 @@ def test_the_best_model_is_the_one_the_selection_names(tmp_path):
             traces,
             HeadwaySeeker(),
             folder,
-            sac,
+            SELECTION_SAC,
             LIMITED,
-            AgentTrainingConfig(**{**cfg.__dict__, "selection": selection, "unsafe_ties": ties}),
+            dataclasses.replace(SELECTION_TRAIN, selection=selection, unsafe_ties=ties),
             progress=False,
         )
         evals = metrics.filter(pl.col("kind") == "eval").to_dicts()
@@ -155,20 +155,21 @@ def test_the_best_model_is_the_one_the_selection_names(tmp_path):
 
 
 def test_when_no_evaluation_is_safe_the_trainer_keeps_the_tie_rules_pick(tmp_path):
-    from aa_viz.control.checkpoint import load_state
-
     traces = batch_traces(following(n_traces=3, steps=40, headway0=1.4))
     # validation egos start just above 1 s behind a slower leader: every policy dips below omega
     val = batch_traces(following(n_traces=2, steps=40, headway0=1.02, lead_speed=19.0))
-    cfg = AgentTrainingConfig(episodes=30, n_envs=4, eval_every=5, checkpoint_every=1000)
-    sac = SACConfig(
-        actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=5, update_every=2
-    )
     picked = {}
     for ties in ("first", "key"):
-        train = dataclasses.replace(cfg, selection="rmse", unsafe_ties=ties)
+        train = dataclasses.replace(SELECTION_TRAIN, selection="rmse", unsafe_ties=ties)
         metrics = train_agent(
-            traces, val, HeadwaySeeker(), tmp_path / ties, sac, LIMITED, train, progress=False
+            traces,
+            val,
+            HeadwaySeeker(),
+            tmp_path / ties,
+            SELECTION_SAC,
+            LIMITED,
+            train,
+            progress=False,
         )
         evals = metrics.filter(pl.col("kind") == "eval").to_dicts()
         assert all(m["avoidable_violations"] > 0 for m in evals)
@@ -181,7 +182,7 @@ def test_when_no_evaluation_is_safe_the_trainer_keeps_the_tie_rules_pick(tmp_pat
 @pytest.mark.parametrize("tune", [True, False])
 def test_a_fixed_temperature_stays_at_its_initial_value(tune):
     torch.manual_seed(0)
-    agent = SACLagrangian(dataclasses_replace(SMALL_SAC, tune_alpha=tune, initial_alpha=0.05))
+    agent = SACLagrangian(dataclasses.replace(SMALL_SAC, tune_alpha=tune, initial_alpha=0.05))
     batch = {
         "obs": torch.randn(32, 6),
         "action": torch.rand(32) * 8 - 4,
@@ -195,12 +196,6 @@ def test_a_fixed_temperature_stays_at_its_initial_value(tune):
     for _ in range(3):
         agent.update(batch)
     assert (float(agent.log_alpha.detach()) == before) is not tune
-
-
-def dataclasses_replace(cfg, **changes):
-    import dataclasses
-
-    return dataclasses.replace(cfg, **changes)
 
 
 def test_the_lag_state_observes_the_leaders_recorded_lags():
@@ -514,7 +509,7 @@ def test_a_delta_agent_trains_saves_and_drives_within_the_limit(tmp_path):
         traces,
         HeadwaySeeker(),
         tmp_path,
-        dataclasses_replace(SMALL_SAC, random_episodes=2),
+        dataclasses.replace(SMALL_SAC, random_episodes=2),
         env,
         AgentTrainingConfig(episodes=8, n_envs=4, eval_every=4, checkpoint_every=1000),
         progress=False,
