@@ -59,9 +59,10 @@ def test_the_study_options_exist_and_parse():
         assert parsed.run == Path("r") or str(parsed.run) == "r"
 
 
-def write_study(run: Path, name: str, rmse: dict[tuple[str, int], list[float]]) -> None:
-    """A study.parquet with C-DRL rows: (style, seed) -> after-recovery RMSE per test trace,
-    final lambda 0.1 * seed, one avoidable violation on seed 2's first trace."""
+def write_study(run: Path, name: str, rmse: dict[tuple[str, int], list[float | None]]) -> None:
+    """A study.parquet with C-DRL rows: (style, seed) -> after-recovery RMSE per test trace (None:
+    the trace never reaches omega), final lambda 0.1 * seed, one avoidable violation on seed 2's
+    first trace."""
     rows = []
     for (style, seed), values in rmse.items():
         for i, value in enumerate(values):
@@ -74,6 +75,7 @@ def write_study(run: Path, name: str, rmse: dict[tuple[str, int], list[float]]) 
                     "seed": seed,
                     "trace_id": f"t{i}",
                     "rmse_to_regressor_after": value,
+                    "n_steps_after_recovery": 0 if value is None else 10,
                     "avoidable_violations": int(seed == 2 and i == 0),
                     "final_lambda": 0.1 * seed,
                     "seconds": 1.0,
@@ -95,8 +97,12 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         study_name("quick", base),
         {("normal", 0): [0.1, 0.3], ("normal", 1): [0.2, 0.2], ("normal", 2): [0.4, 0.6]},
     )
-    write_study(tmp_path, study_name("quick", step), {("normal", 0): [0.5]})
-    write_study(tmp_path, study_name("quick3x", CHOSEN), {("normal", 0): [0.04]})
+    write_study(tmp_path, study_name("quick", step), {("normal", 0): [0.5], ("normal", 1): [None]})
+    write_study(
+        tmp_path,
+        study_name("quick3x", CHOSEN),
+        {("normal", 0): [0.04], ("normal", 1): [0.04, None]},
+    )
     records = tmp_path / "records"
     records.mkdir()
     for length, factor in (
@@ -106,11 +112,15 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         ("quick3x", CHOSEN),
     ):
         record = study_record(tmp_path, length, factor)
-        if record is not None:  # FACTORS[2] was not run
-            (records / f"{record['study']}.json").write_text(json.dumps(record))
+        if record is None:  # FACTORS[2] was not run
+            continue
+        if factor is step:  # as recorded before the unrecovered traces were counted
+            for row in record["per_seed"]:
+                del row["unrecovered_traces"]
+        (records / f"{record['study']}.json").write_text(json.dumps(record))
     assert study_record(tmp_path, "quick", FACTORS[2]) is None
     arguments = study_record(tmp_path, "quick", step)["arguments"]
-    assert {"--seeds=1", "--styles=normal"} <= set(arguments)
+    assert {"--seeds=2", "--styles=normal"} <= set(arguments)
     demo = {
         "controllers": [
             {
@@ -138,7 +148,13 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     assert normal["rmse_to_regressor_after_ci"] == pytest.approx(4.302653 * 0.173205 / 3**0.5, 1e-4)
     assert normal["avoidable_violations"] == pytest.approx(1 / 3)
     assert normal["final_lambda"] == pytest.approx(0.1)
-    assert rows[("violation_measure-step", "normal")]["seeds"] == 1
+    older = rows[("violation_measure-step", "normal")]
+    # seed 1 never reached omega: no RMSE, so the mean is seed 0's alone; its one trace counts as
+    # unrecovered even in a record without the count (a lower bound there)
+    assert (older["seeds"], older["seeds_with_rmse"], older["unrecovered_traces"]) == (2, 1, 0.5)
+    assert older["rmse_to_regressor_after"] == pytest.approx(0.5)
+    assert older["rmse_to_regressor_after_ci"] is None
+    assert doc["unrecovered_uncounted"] == [study_name("quick", step)]
     assert doc["shield"] == [
         {
             "style": "normal",
@@ -149,15 +165,19 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     ]
     assert study_name("quick", FACTORS[2]) in doc["missing"]
     assert study_name("quick", base) not in doc["missing"]
-    assert len(doc["per_seed"]) == 5
+    assert len(doc["per_seed"]) == 7
     # the chosen study ran at 3x only: its targets there, none at quick length
     assert doc["targets"]["quick"] == []
     longer = {t["target"]: t for t in doc["targets"]["quick3x"] if t["style"] == "normal"}
     assert longer["RMSE after recovery <= shielded DNN's"]["met"]  # 0.04 <= 0.15
     assert longer["RMSE after recovery <= shielded DNN's"]["ours"] == pytest.approx(0.04)
+    recovers = longer["reaches 1 s headway on every trace in every seed"]
+    assert (recovers["ours"], recovers["met"]) == (1.0, False)  # seed 1's second trace
     text = markdown(doc)
     assert "| | shielded DNN (the bar) | – | 0.150 · 0 · jerk 1.50 | – |" in text
     assert "0.300 ± 0.430 (n=3) · 0.3 · λ 0.10 · jerk " in text
+    assert "0.500 ± – (n=1 of 2) · 0.0 · λ 0.05 · jerk – · ≥ 0.5 unrecovered" in text
+    assert "0.040 ± 0.000 (n=2) · 0.0 · λ 0.05 · jerk – · 0.5 unrecovered" in text
     assert f"`{study_name('quick', FACTORS[2])}`" in text
     json.dumps(doc, allow_nan=False)  # what the script writes
 
@@ -210,13 +230,14 @@ def test_the_targets_read_the_chosen_study_against_the_shield():
             "style": style,
             "rmse_to_regressor_after": rmse,
             "avoidable_violations_worst_seed": worst,
+            "unrecovered_traces_worst_seed": never,
             "final_lambda": lam,
             "lagrange": 0.5,
         }
-        for style, rmse, worst, lam in (
-            ("aggressive", 0.2, 0, 0.3),
-            ("normal", 0.2, 1, 0.01),
-            ("conservative", 0.05, 0, 0.2),
+        for style, rmse, worst, never, lam in (
+            ("aggressive", 0.2, 0, 0, 0.3),
+            ("normal", 0.2, 1, 0, 0.01),
+            ("conservative", 0.05, 0, 2, 0.2),
         )
     ]
     shield = [
@@ -226,15 +247,28 @@ def test_the_targets_read_the_chosen_study_against_the_shield():
     ]
     doc = {"summary": summary, "shield": shield}
     met = {(t["style"], t["target"]): t["met"] for t in study_targets(doc, "quick", "chosen")}
+    recovers = "reaches 1 s headway on every trace in every seed"
     assert met == {
         ("aggressive", "no avoidable violation in any seed"): True,
+        ("aggressive", recovers): True,
         ("aggressive", "RMSE after recovery <= shielded DNN's"): True,
         ("aggressive", "final lambda > 0.1"): True,
         ("normal", "no avoidable violation in any seed"): False,
+        ("normal", recovers): True,
         ("normal", "RMSE after recovery <= shielded DNN's"): False,
         ("normal", "final lambda < 0.05"): True,
         ("conservative", "no avoidable violation in any seed"): True,
+        ("conservative", recovers): False,  # two traces never reach 1 s in its worst seed
         ("conservative", "RMSE after recovery <= shielded DNN's"): False,
         ("conservative", "final lambda < 0.05"): False,
     }
     assert study_targets(doc, "quick3x", "chosen") == []
+    # a study recorded before the count was kept: recovery is not judged, the rest is
+    older = doc | {"unrecovered_uncounted": ["ablation-quick-chosen"]}
+    judged = {(t["style"], t["target"]): t["met"] for t in study_targets(older, "quick", "chosen")}
+    assert {k: v for k, v in judged.items() if k[1] == recovers} == {
+        (style, recovers): None for style in ("aggressive", "normal", "conservative")
+    }
+    assert {k: v for k, v in judged.items() if k[1] != recovers} == {
+        k: v for k, v in met.items() if k[1] != recovers
+    }

@@ -84,8 +84,17 @@ def test_the_adaptive_targets_compare_with_the_oracle_within_ten_percent():
     from aa_viz.control.seed_summary import adaptive_targets
 
     oracle = {"rmse_to_regressor_after": 0.20}
-    near = {"rmse_to_regressor_after": 0.219, "avoidable_violations_worst_seed": 0}
-    far = {"rmse_to_regressor_after": 0.221, "avoidable_violations_worst_seed": 3}
-    assert [met for *_, met in adaptive_targets("normal", near, oracle)] == [True, True]
-    assert [met for *_, met in adaptive_targets("normal", far, oracle)] == [False, False]
+    near = {
+        "rmse_to_regressor_after": 0.219,
+        "avoidable_violations_worst_seed": 0,
+        "unrecovered_traces_worst_seed": 0,
+    }
+    far = {
+        "rmse_to_regressor_after": 0.221,
+        "avoidable_violations_worst_seed": 3,
+        "unrecovered_traces_worst_seed": 1,
+    }
+    # no avoidable violation, omega reached on every trace, RMSE within 10 % of the oracle's
+    assert [met for *_, met in adaptive_targets("normal", near, oracle)] == [True, True, True]
+    assert [met for *_, met in adaptive_targets("normal", far, oracle)] == [False, False, False]
     assert adaptive_targets("normal", None, oracle) == []

@@ -9,7 +9,7 @@ import polars as pl
 import pytest
 
 from aa_viz.control.agent_evaluation import trace_metrics
-from aa_viz.control.seed_summary import headline, interval, summary
+from aa_viz.control.seed_summary import headline, interval, per_seed, summary
 
 
 def _rollout(below: list[int], trace: str, controller: str = "cdrl") -> pl.DataFrame:
@@ -88,3 +88,31 @@ def test_summary_is_mean_and_t_interval_over_seeds():
 def test_interval_is_null_for_a_single_seed():
     half = interval(pl.Series([0.1, 0.2]), pl.Series([1, 4]))
     assert half[0] is None and half[1] == pytest.approx(3.182446 * 0.2 / 2, 1e-5)
+
+
+def test_a_trace_that_never_reaches_omega_is_counted_and_left_out_of_the_rmse():
+    frames = []
+    # seed 0 recovers on both traces; seed 1 on trace b only; seed 2 on neither
+    # (after-recovery error on b: 0.1, 0.3 for seeds 0, 1; seed 0's trace a: 0.1)
+    for seed, below_a, below_b, error in (
+        (0, [1, 0, 0], [0, 0, 0], 0.1),
+        (1, [1, 1, 1], [1, 0, 0], 0.3),
+        (2, [1, 1, 1], [1, 1, 1], 0.0),
+    ):
+        rollout = pl.concat([_rollout(below_a, "a"), _rollout(below_b, "b")])
+        a_pred = np.full(6, 0.5 - error)
+        frames.append(trace_metrics(rollout, _following(rollout, [0.5] * 6), a_pred, 0.0, seed))
+    table = pl.concat(frames)
+    seeds = per_seed(table).sort("seed")
+    assert seeds["unrecovered_traces"].to_list() == [0, 1, 2]
+    assert seeds["avoidable_violations"].to_list() == [0, 0, 0]  # below omega, yet none avoidable
+    assert seeds["rmse_to_regressor_after"][2] is None
+    agg = summary(table).row(0, named=True)
+    assert (agg["seeds"], agg["seeds_with_rmse"]) == (3, 2)
+    assert agg["unrecovered_traces"] == pytest.approx(1.0)
+    assert agg["unrecovered_traces_worst_seed"] == 2
+    # the mean and interval are over the two seeds with an RMSE: 0.1 and 0.3
+    assert agg["rmse_to_regressor_after"] == pytest.approx(0.2)
+    # sd of (0.1, 0.3) = 0.141421; t(0.975, 1) = 12.706205; half-width 12.706205 * 0.141421 / sqrt 2
+    assert agg["rmse_to_regressor_after_ci"] == pytest.approx(12.706205 * 0.1, 1e-5)
+    assert headline(table)["unrecovered_traces_worst_seed"].to_list() == [2]

@@ -29,6 +29,7 @@ PER_SEED = {
     "rmse_to_regressor": pl.col("rmse_to_regressor").mean(),
     "rmse_to_human_after": pl.col("rmse_to_human_after").mean(),
     "avoidable_violations": pl.col("avoidable_violations").sum(),
+    "unrecovered_traces": (pl.col("n_steps_after_recovery") == 0).sum(),
     "n_violations": pl.col("n_violations").sum(),
     "collisions": pl.col("collided").sum(),
     "min_headway": pl.col("min_headway").min(),
@@ -37,7 +38,10 @@ PER_SEED = {
     "lagrange": pl.col("lagrange").first(),
 }
 """Each seed's figure of a metric over its test traces: means, sums of counts, the lowest
-headway."""
+headway. `unrecovered_traces` counts the traces whose headway never reaches omega: their steps
+below it are all before recovery, so none is avoidable and they have no after-recovery RMSE (the
+means skip them), which is why the count is reported and judged beside the avoidable
+violations."""
 SUMMARY_METRICS = ("rmse_to_regressor_after", "avoidable_violations", "lagrange", "rms_jerk")
 """The metrics `summary` gives a 95 % interval over seeds for."""
 
@@ -64,6 +68,11 @@ def summary(
     return seed_summary(per_seed(table, keys, figures), keys, tuple(figures), intervals)
 
 
+WORST_SEED = ("avoidable_violations", "unrecovered_traces")
+"""The counts `seed_summary` also gives for the worst seed (`*_worst_seed`): a target holds in
+every seed, not on average."""
+
+
 def seed_summary(
     seeds: pl.DataFrame,
     keys: tuple[str, ...] = (),
@@ -71,7 +80,8 @@ def seed_summary(
     intervals: tuple[str, ...] = SUMMARY_METRICS,
 ) -> pl.DataFrame:
     """`summary` from the per-seed rows `seeds` (per_seed's, with its `traces` and `figures`
-    columns)."""
+    columns). A figure's interval is over the seeds that have it (a seed that recovered on no
+    trace has no after-recovery RMSE)."""
     group = ("controller", "style", *keys)
     out = (
         seeds.group_by(group)
@@ -80,14 +90,16 @@ def seed_summary(
             pl.col("traces").first(),
             *[pl.col(name).mean() for name in figures],
             *[pl.col(name).std().alias(f"{name}_sd") for name in intervals],
-            pl.col("avoidable_violations").max().alias("avoidable_violations_worst_seed"),
+            *[pl.col(name).count().alias(f"{name}_n") for name in intervals],
+            *[pl.col(name).max().alias(f"{name}_worst_seed") for name in WORST_SEED],
+            pl.col("rmse_to_regressor_after").count().alias("seeds_with_rmse"),
         )
         .with_columns(paper_rmse=pl.col("style").replace_strict(paper.AGENT_RMSE, default=None))
         .sort(group)
     )
     return out.with_columns(
-        interval(out[f"{name}_sd"], out["seeds"]).alias(f"{name}_ci") for name in intervals
-    ).drop(f"{name}_sd" for name in intervals)
+        interval(out[f"{name}_sd"], out[f"{name}_n"]).alias(f"{name}_ci") for name in intervals
+    ).drop(*(f"{name}_sd" for name in intervals), *(f"{name}_n" for name in intervals))
 
 
 HEADLINE = (
@@ -99,6 +111,7 @@ HEADLINE = (
     "paper_rmse",
     "avoidable_violations",
     "avoidable_violations_worst_seed",
+    "unrecovered_traces_worst_seed",
     "lagrange",
 )
 """The columns of `headline`: what evaluate prints and the README's results table shows."""
@@ -106,7 +119,8 @@ HEADLINE = (
 
 def headline(table: pl.DataFrame) -> pl.DataFrame:
     """The summary's HEADLINE columns: after-recovery RMSE to the regressor with its interval
-    beside the paper's, avoidable violations (mean and worst seed), lambda."""
+    beside the paper's, avoidable violations (mean and worst seed), the worst seed's traces that
+    never reach omega, lambda."""
     return summary(table).select(HEADLINE)
 
 
@@ -121,9 +135,10 @@ LAMBDA_LABELS = {"lagrange": "selected model's lambda", "final_lambda": "final l
 
 def targets(table: pl.DataFrame) -> pl.DataFrame:
     """Per style, whether C-DRL meets each target over its seeds: no avoidable violation in any
-    seed; after-recovery RMSE to the regressor no worse than the shielded DNN's (means over
-    seeds); lambda as LAMBDA_TARGETS; and that Ego_DRL still violates. Columns: style, target,
-    ours, met (null where a controller is missing)."""
+    seed; omega reached on every test trace in every seed (recovery_target); after-recovery RMSE
+    to the regressor no worse than the shielded DNN's (means over seeds); lambda as
+    LAMBDA_TARGETS; and that Ego_DRL still violates. Columns: style, target, ours, met (null
+    where a controller is missing)."""
     rows = {(r["controller"], r["style"]): r for r in summary(table).iter_rows(named=True)}
     ego = (
         table.filter(pl.col("controller") == "ego_drl")
@@ -151,6 +166,7 @@ def targets_of(
                 None if cdrl is None else cdrl["avoidable_violations_worst_seed"] == 0,
             )
         )
+        out.append(recovery_target(style, "", cdrl))
         ok = None
         if (
             cdrl
@@ -206,5 +222,22 @@ def adaptive_targets(
     within = None if None in (rmse, bound) else rmse <= (1.0 + ORACLE_TOLERANCE) * bound
     return [
         (style, "adaptive: no avoidable violation in any seed", worst, worst == 0),
+        recovery_target(style, "adaptive: ", adaptive),
         (style, "adaptive RMSE after recovery within 10 % of the oracle C-DRL's", rmse, within),
     ]
+
+
+def recovery_target(
+    style: str, prefix: str, row: dict | None
+) -> tuple[str, str, float | None, bool | None]:
+    """The target that every seed reaches omega on every test trace (its worst seed's count of
+    traces that never do, PER_SEED's unrecovered_traces); not judged (None) without the row or
+    for a record that did not keep the count."""
+    worst = None if row is None else row.get("unrecovered_traces_worst_seed")
+    label = f"{prefix}reaches 1 s headway on every trace in every seed"
+    return (
+        style,
+        label,
+        None if worst is None else float(worst),
+        None if worst is None else worst == 0,
+    )

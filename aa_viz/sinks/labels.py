@@ -113,6 +113,11 @@ COLUMNS: dict[str, Column] = {
     "paper_rmse": Column("Paper: RMSE to the regressor (m/s²)", "{:.3f}"),
     "avoidable_violations": Column("Avoidable violations (steps)", "{:.1f}"),
     "avoidable_violations_worst_seed": Column("Avoidable violations, worst seed", "{:,}"),
+    "unrecovered_traces": Column("Traces never reaching the headway threshold", "{:.1f}"),
+    "unrecovered_traces_worst_seed": Column(
+        "Traces never reaching the headway threshold, worst seed", "{:,}"
+    ),
+    "seeds_with_rmse": Column("Seeds with an after-recovery RMSE", "{:,}"),
     "n_violations": Column("Steps below the headway threshold", "{:.1f}"),
     "collisions": Column("Collisions", "{:.1f}"),
     "lagrange": Column("λ", "{:.2f}"),

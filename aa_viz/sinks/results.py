@@ -33,6 +33,8 @@ SUMMARY_FIELDS = (
     "avoidable_violations",
     "avoidable_violations_ci",
     "avoidable_violations_worst_seed",
+    "unrecovered_traces",
+    "unrecovered_traces_worst_seed",
     "collisions",
     "lagrange",
     "lagrange_ci",
@@ -132,8 +134,8 @@ def _row(label: str, cells: list[str]) -> str:
 def results_table(doc: dict[str, Any]) -> str:
     """The README's results table from a results document: open-loop MAE beside the paper's,
     C-DRL and the shielded regressor after recovery (mean ± 95 % interval over seeds), avoidable
-    violations, lambda, Ego_DRL below omega, whether C-DRL clears the shield, and the adaptive
-    controller where the run has it."""
+    violations and test traces that never reach omega, lambda, Ego_DRL below omega, whether
+    C-DRL clears the shield, and the adaptive controller where the run has it."""
     header = ["| | " + " | ".join(STYLES) + " |", "|---|" + "---|" * len(STYLES)]
     return "\n".join(header + _open_loop_rows(doc) + _controller_rows(doc))
 
@@ -176,7 +178,7 @@ def _controller_rows(doc: dict[str, Any]) -> list[str]:
     )
     lines.append(
         _row(
-            "C-DRL clears the shielded DNN (lower RMSE, no avoidable violation)",
+            "C-DRL clears the shielded DNN (lower RMSE, no avoidable violation, always recovers)",
             [_clears(cdrl[s], shield[s]) for s in STYLES],
         )
     )
@@ -195,6 +197,12 @@ def _controller_rows(doc: dict[str, Any]) -> list[str]:
             _row(
                 f"{name} avoidable violations [steps, mean (worst seed)]",
                 [_violations(rows[s]) for s in STYLES],
+            )
+        )
+        lines.append(
+            _row(
+                f"{name} test traces that never reach 1 s headway [mean (worst seed)]",
+                [_unrecovered(rows[s]) for s in STYLES],
             )
         )
     lines.append(
@@ -325,15 +333,22 @@ def _violations(row: dict[str, Any] | None) -> str:
     return f"{row['avoidable_violations']:.1f} ({row['avoidable_violations_worst_seed']})"
 
 
+def _unrecovered(row: dict[str, Any] | None) -> str:
+    if row is None or row.get("unrecovered_traces") is None:
+        return "–"
+    return f"{row['unrecovered_traces']:.1f} ({row['unrecovered_traces_worst_seed']})"
+
+
 def _clears(cdrl: dict[str, Any] | None, shield: dict[str, Any] | None) -> str:
     if cdrl is None or shield is None:
         return "–"
     safe = cdrl["avoidable_violations_worst_seed"] == 0
+    recovers = not cdrl.get("unrecovered_traces_worst_seed")
     better = cdrl["rmse_to_regressor_after"] <= shield["rmse_to_regressor_after"]
-    if safe and better:
+    if safe and recovers and better:
         return "yes"
-    reasons = [] if better else ["higher RMSE"]
-    return "no: " + ", ".join(reasons + ([] if safe else ["violates"]))
+    reasons = ([] if better else ["higher RMSE"]) + ([] if safe else ["violates"])
+    return "no: " + ", ".join(reasons + ([] if recovers else ["does not recover"]))
 
 
 def replace_block(text: str, name: str, body: str) -> str:

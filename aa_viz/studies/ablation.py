@@ -252,18 +252,29 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
     }
 
 
-def collect(records: Path, factors: tuple[Factor, ...] = STUDIES) -> tuple[pl.DataFrame, list[str]]:
+def collect(
+    records: Path, factors: tuple[Factor, ...] = STUDIES
+) -> tuple[pl.DataFrame, list[str], list[str]]:
     """The per-seed rows of every study recorded in the folder `records` (<study>.json, as
-    study_record writes them), with `length` and `factor` columns; and the names of the studies
-    not recorded."""
-    tables, missing = [], []
+    study_record writes them), with `length` and `factor` columns; the names of the studies not
+    recorded; and of those recorded before their rows counted the traces that never reach omega
+    (`unrecovered_traces`, there a lower bound: every trace of a seed with no after-recovery
+    RMSE, 0 for the others)."""
+    tables, missing, uncounted = [], [], []
     for length in LENGTHS:
         for factor in factors:
-            path = records / f"{study_name(length, factor)}.json"
+            name = study_name(length, factor)
+            path = records / f"{name}.json"
             if not path.is_file():
-                missing.append(study_name(length, factor))
+                missing.append(name)
                 continue
             rows = pl.DataFrame(json.loads(path.read_text())["per_seed"])
+            if "unrecovered_traces" not in rows.columns:
+                uncounted.append(name)
+                never = pl.col("rmse_to_regressor_after").is_null()
+                rows = rows.with_columns(
+                    unrecovered_traces=pl.when(never).then(pl.col("traces")).otherwise(0)
+                )
             tables.append(
                 rows.select(
                     "controller",
@@ -276,8 +287,8 @@ def collect(records: Path, factors: tuple[Factor, ...] = STUDIES) -> tuple[pl.Da
                 )
             )
     if not tables:
-        return pl.DataFrame(), missing
-    return pl.concat(tables, how="vertical_relaxed"), missing
+        return pl.DataFrame(), missing, uncounted
+    return pl.concat(tables, how="vertical_relaxed"), missing, uncounted
 
 
 LIMITED_FORMAT = "aa-viz ablation within-limit 1"
@@ -335,9 +346,14 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     per length, factor and style of the studies recorded in `records`, the shield's figures
     from the demo's `results`, which studies are missing, and the targets as CHOSEN's study
     meets them per length (`targets`: length -> rows; quick's are the ones judged)."""
-    seeds, missing = collect(records)
+    seeds, missing, uncounted = collect(records)
     factors = [{"name": f.name, "label": f.label, "options": dict(f.options)} for f in STUDIES]
-    doc: dict[str, Any] = {"format": FORMAT, "factors": factors, "missing": missing}
+    doc: dict[str, Any] = {
+        "format": FORMAT,
+        "factors": factors,
+        "missing": missing,
+        "unrecovered_uncounted": uncounted,
+    }
     doc["shield"] = shield_reference(results)
     limited = records / LIMITED
     doc["within_limit"] = json.loads(limited.read_text())["rows"] if limited.is_file() else []
@@ -353,9 +369,11 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
 def study_targets(doc: dict[str, Any], length: str, factor: str) -> list[dict[str, Any]]:
     """The issue's targets for C-DRL as one study of the ablation measured them (mean over its
     seeds, the worst seed's avoidable violations, the final lambda), against the shielded DNN of
-    the demo: aa_viz.control.seed_summary.targets_of. Empty when the study is missing."""
+    the demo: aa_viz.control.seed_summary.targets_of (recovery on every trace not judged for a
+    study recorded before its rows counted it). Empty when the study is missing."""
+    counted = f"ablation-{length}-{factor}" not in doc.get("unrecovered_uncounted", [])
     rows = {
-        ("cdrl", r["style"]): r
+        ("cdrl", r["style"]): r if counted else r | {"unrecovered_traces_worst_seed": None}
         for r in doc["summary"]
         if (r["length"], r["factor"], r["controller"]) == (length, factor, "cdrl")
     }
@@ -390,29 +408,46 @@ def markdown(doc: dict[str, Any]) -> str:
             lines.append(
                 f"| | {label} within the agents' action-change limit | " + " | ".join(cells) + " |"
             )
+    uncounted = set(doc.get("unrecovered_uncounted", []))
     for length in LENGTHS:
         for name, label in labels.items():
             if any((length, name, s) in rows for s in STYLES):
-                cells = [_cell(rows.get((length, name, s))) for s in STYLES]
+                counted = f"ablation-{length}-{name}" not in uncounted
+                cells = [_cell(rows.get((length, name, s)), counted) for s in STYLES]
                 lines.append(f"| {length} | {label} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Each cell: after-recovery RMSE to the regressor [m/s²] (mean ± 95 % interval over "
-        "seeds, n seeds) · avoidable violations (steps, mean over seeds) · final λ · RMS jerk "
-        "[m/s³] (mean over seeds).",
+        "Each cell: after-recovery RMSE to the regressor [m/s²] (mean ± 95 % interval over the "
+        "n seeds that reach 1 s headway on some trace, of all seeds when fewer) · avoidable "
+        "violations (steps, mean over seeds) · final λ · RMS jerk [m/s³] (mean over seeds); "
+        "then, where a seed's headway never reaches 1 s on some test trace, the mean count of "
+        "such traces (their steps below 1 s are not avoidable ones, and they have no RMSE).",
     ]
+    if uncounted:
+        lines += [
+            "",
+            "Recorded before the traces that never reach 1 s were counted (there the count is "
+            "at least the one shown, ≥: the traces of seeds without an RMSE): "
+            + ", ".join(f"`{m}`" for m in doc["unrecovered_uncounted"])
+            + ".",
+        ]
     if doc["missing"]:
         lines += ["", "Not run: " + ", ".join(f"`{m}`" for m in doc["missing"]) + "."]
     return "\n".join(lines) + "\n"
 
 
-def _cell(r: dict[str, Any] | None) -> str:
+def _cell(r: dict[str, Any] | None, counted: bool = True) -> str:
     if r is None:
         return "not run"
+    seeds = f"n={r['seeds_with_rmse']}" + (
+        "" if r["seeds_with_rmse"] == r["seeds"] else f" of {r['seeds']}"
+    )
+    unrecovered = r["unrecovered_traces"]
+    never = "" if not unrecovered else f" · {'' if counted else '≥ '}{unrecovered:.1f} unrecovered"
     return (
         f"{_num(r['rmse_to_regressor_after'])} ± {_num(r['rmse_to_regressor_after_ci'])} "
-        f"(n={r['seeds']}) · {_num(r['avoidable_violations'], 1)} · "
-        f"λ {_num(r['final_lambda'], 2)} · jerk {_num(r['rms_jerk'], 2)}"
+        f"({seeds}) · {_num(r['avoidable_violations'], 1)} · "
+        f"λ {_num(r['final_lambda'], 2)} · jerk {_num(r['rms_jerk'], 2)}{never}"
     )
 
 
