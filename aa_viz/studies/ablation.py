@@ -196,8 +196,9 @@ SEEDS = 3
 """Seeds per factor's study."""
 
 
-def study_name(length: str, factor: Factor) -> str:
-    return f"ablation-{length}-{factor.name}"
+def study_name(length: str, factor: Factor | str) -> str:
+    """The study's folder and record name of `factor` (or its name) at `length`."""
+    return f"ablation-{length}-{factor if isinstance(factor, str) else factor.name}"
 
 
 def study_arguments(
@@ -371,7 +372,7 @@ def study_targets(doc: dict[str, Any], length: str, factor: str) -> list[dict[st
     seeds, the worst seed's avoidable violations, the final lambda), against the shielded DNN of
     the demo: aa_viz.control.seed_summary.targets_of (recovery on every trace not judged for a
     study recorded before its rows counted it). Empty when the study is missing."""
-    counted = f"ablation-{length}-{factor}" not in doc.get("unrecovered_uncounted", [])
+    counted = study_name(length, factor) not in doc.get("unrecovered_uncounted", [])
     rows = {
         ("cdrl", r["style"]): r if counted else r | {"unrecovered_traces_worst_seed": None}
         for r in doc["summary"]
@@ -412,7 +413,7 @@ def markdown(doc: dict[str, Any]) -> str:
     for length in LENGTHS:
         for name, label in labels.items():
             if any((length, name, s) in rows for s in STYLES):
-                counted = f"ablation-{length}-{name}" not in uncounted
+                counted = study_name(length, name) not in uncounted
                 cells = [_cell(rows.get((length, name, s)), counted) for s in STYLES]
                 lines.append(f"| {length} | {label} | " + " | ".join(cells) + " |")
     lines += [
