@@ -21,7 +21,7 @@ from aa_viz.control.adaptive import (
     identified_steps,
     switches,
 )
-from aa_viz.control.agent_files import check_best, load_best_state
+from aa_viz.control.agent_files import load_best_state
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.device import resolve_device
 from aa_viz.control.env import (
@@ -107,14 +107,10 @@ def load_best(path: Path, device: str = "auto") -> tuple[SACLagrangian, float] |
     return agent, float(state["lambda"])
 
 
-def agent_shield(run: Run, style: str, agent: Path | EnvConfig) -> ShieldParams | None:
-    """The style's shield parameters when the `agent` (its best model's path, or its EnvConfig)
-    acts on them (EnvConfig.action_space "shielded_residual"), else None."""
-    if isinstance(agent, Path):
-        if not agent.with_suffix(".json").is_file():
-            return None
-        agent = config_from_json(EnvConfig, check_best(agent)["env"])
-    return load_style_shield(run, style) if needs_shield(agent) else None
+def agent_shield(run: Run, style: str, env: EnvConfig) -> ShieldParams | None:
+    """The style's shield parameters when an agent trained under `env` acts on them
+    (EnvConfig.action_space "shielded_residual"), else None."""
+    return load_style_shield(run, style) if needs_shield(env) else None
 
 
 def agent_controller(
@@ -216,44 +212,35 @@ def trace_metrics(
 
 
 def score_agent(
-    best: Path,
+    best: tuple[SACLagrangian, float],
     style: str,
     controller: str,
     seed: int,
     batch: TraceBatch,
     following: pl.DataFrame,
     regressor: nn.Module,
-    device: str = "auto",
     shield: ShieldParams | None = None,
-) -> tuple[pl.DataFrame, pl.DataFrame] | None:
-    """(rollout rows, EVAL_COLUMNS rows) of the best model at `best` on the traces of `batch`
-    (`following`: their rows), or None when there is no model: what `evaluate` reports for every
-    agent seed and a study for every cell. The agent's networks run on `device`; `shield` is the
-    style's (agent_controller)."""
-    result = rollout_agent(best, style, controller, batch, regressor, device, shield)
-    if result is None:
-        return None
-    rollout, lam = result
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """(rollout rows, EVAL_COLUMNS rows) of the `best` model and its lambda (load_best) on the
+    traces of `batch` (`following`: their rows): what `evaluate` reports for every agent seed and
+    a study for every cell. `shield` is the style's (agent_controller)."""
+    rollout, lam = rollout_agent(best, style, controller, batch, regressor, shield)
     a_pred = _a_pred(rollout, following, regressor)
     return rollout, trace_metrics(rollout, following, a_pred, lam, seed)
 
 
 def rollout_agent(
-    best: Path,
+    best: tuple[SACLagrangian, float],
     style: str,
     controller: str,
     batch: TraceBatch,
     regressor: nn.Module,
-    device: str = "auto",
     shield: ShieldParams | None = None,
-) -> tuple[pl.DataFrame, float] | None:
-    """(rollout rows, lambda) of the best model at `best` on `batch`, or None when there is none.
-    The agent drives through the one step of aa_viz.driving.step with its action-change limit;
+) -> tuple[pl.DataFrame, float]:
+    """(rollout rows, lambda) of the `best` model and its lambda (load_best) on `batch`. The
+    agent drives through the one step of aa_viz.driving.step with its action-change limit;
     `shield` is the style's (agent_controller)."""
-    loaded = load_best(best, device)
-    if loaded is None:
-        return None
-    agent, lam = loaded
+    agent, lam = best
     env = agent.env_cfg
     rollout = simulate(
         batch,
@@ -296,14 +283,13 @@ def evaluate_controllers(
             metrics.append(trace_metrics(base, following, _a_pred(base, following, regressor)))
         for controller in AGENTS:
             for i, seed in enumerate(trained_seeds(run, style, controller)):
-                best = agent_folder(run, style, controller, seed) / BEST
-                shield = agent_shield(run, style, best)
-                result = score_agent(
-                    best, style, controller, seed, test, following, regressor, device, shield
-                )
-                if result is None:
+                best = load_best(agent_folder(run, style, controller, seed) / BEST, device)
+                if best is None:
                     continue
-                rollout, scores = result
+                shield = agent_shield(run, style, best[0].env_cfg)
+                rollout, scores = score_agent(
+                    best, style, controller, seed, test, following, regressor, shield
+                )
                 metrics.append(scores)
                 if i == 0:
                     agent_rows.append(rollout)

@@ -11,7 +11,12 @@ import polars as pl
 
 from aa_viz.config import STYLES, CutInConfig
 from aa_viz.control.adaptive import ADAPTIVE
-from aa_viz.control.agent_evaluation import agent_shield, rollout_adaptive, rollout_agent
+from aa_viz.control.agent_evaluation import (
+    agent_shield,
+    load_best,
+    rollout_adaptive,
+    rollout_agent,
+)
 from aa_viz.control.agent_folders import AGENTS, agent_folder, trained_seeds
 from aa_viz.control.trainer import BEST
 from aa_viz.data.batches import TraceBatch, batch_traces
@@ -34,11 +39,10 @@ def agent_rollouts(run: Run, style: str, batch: TraceBatch, dnn, device: str) ->
     for controller in AGENTS:
         seeds = trained_seeds(run, style, controller)
         if seeds:
-            best = agent_folder(run, style, controller, seeds[0]) / BEST
-            shield = agent_shield(run, style, best)
-            result = rollout_agent(best, style, controller, batch, dnn, device, shield)
-            if result is not None:
-                frames.append(result[0])
+            best = load_best(agent_folder(run, style, controller, seeds[0]) / BEST, device)
+            if best is not None:
+                shield = agent_shield(run, style, best[0].env_cfg)
+                frames.append(rollout_agent(best, style, controller, batch, dnn, shield)[0])
     return frames
 
 

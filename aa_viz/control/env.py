@@ -199,9 +199,14 @@ def commanded_acceleration(
     action: torch.Tensor, origin: torch.Tensor, s: dict[str, torch.Tensor], cfg: EnvConfig
 ) -> torch.Tensor:
     """The acceleration [m/s^2] an actor's `action` asks for in the controller state `s`: added
-    to its `origin` (action_origin), lowered to safety_layer_bound when cfg.safety_layer."""
-    accel = origin + action
-    return torch.minimum(accel, safety_layer_bound(s, cfg)) if cfg.safety_layer else accel
+    to its `origin` (action_origin), then through the safety layer (layered)."""
+    return layered(origin + action, s, cfg)
+
+
+def layered(proposed: torch.Tensor, s: dict[str, torch.Tensor], cfg: EnvConfig) -> torch.Tensor:
+    """The `proposed` acceleration [m/s^2] in the controller state `s` lowered to
+    safety_layer_bound when cfg.safety_layer, else itself."""
+    return torch.minimum(proposed, safety_layer_bound(s, cfg)) if cfg.safety_layer else proposed
 
 
 def actor_action(accel: torch.Tensor, origin: torch.Tensor) -> torch.Tensor:

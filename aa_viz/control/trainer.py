@@ -25,6 +25,7 @@ from aa_viz.control.env import (
     actor_action,
     commanded_acceleration,
     delta_a_limit,
+    layered,
     obs_names,
     run_episodes,
 )
@@ -208,8 +209,8 @@ class Trainer:
             bound = self.agent.a_bound
             action = -bound + 2 * bound * torch.rand(env.n, dtype=torch.float64, device=self.device)
         origin = env.action_origin()
-        commanded = commanded_acceleration(action, origin, env.controller_state(), env.cfg)
-        res = env.step(commanded, proposed=origin + action)
+        proposed = origin + action
+        res = env.step(layered(proposed, env.controller_state(), env.cfg), proposed=proposed)
         executed = actor_action(res.info["accel"], origin)
         self.buffer.add(
             obs=self.obs,

@@ -15,7 +15,7 @@ from pathlib import Path
 import polars as pl
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
-from aa_viz.control.agent_evaluation import score_agent
+from aa_viz.control.agent_evaluation import load_best, score_agent
 from aa_viz.control.agent_folders import AGENTS
 from aa_viz.control.style_data import load_style_shield, style_batches
 from aa_viz.control.trainer import BEST, CHECKPOINT, METRICS, train_agent
@@ -134,19 +134,18 @@ def run_segment(job: CellJob, inputs: StyleInputs, files: dict[str, bytes]) -> S
         episodes = metrics.filter(pl.col("kind") == "train").height
         scores = None
         if episodes >= job.train.episodes:
-            scored = score_agent(
-                folder / BEST,
+            best = load_best(folder / BEST, job.device)
+            assert best is not None, "a finished training has evaluated a best model"
+            scores = score_agent(
+                best,
                 cell.style,
                 cell.controller,
                 cell.seed,
                 inputs.test,
                 inputs.following,
                 regressor,
-                job.device,
                 inputs.shield,
-            )
-            assert scored is not None, "a finished training has evaluated a best model"
-            scores = scored[1]
+            )[1]
         seconds = time.perf_counter() - start
         out = {
             name: (folder / name).read_bytes() for name in CELL_FILES if (folder / name).is_file()
