@@ -46,7 +46,7 @@ def test_every_study_pins_the_base_and_changes_one_setting():
         assert changed == {k for k, _ in factor.options}
         assert len(changed) == (0 if factor.name == "base" else 1)
     for combination in COMBINATIONS:
-        assert combination.seeds == 5 and len(combination.options) > 1
+        assert combination.seeds >= 3 and len(combination.options) > 1
         assert combination.name not in {f.name for f in FACTORS}
     assert CHOSEN in STUDIES and CHOSEN.seeds == 5
 

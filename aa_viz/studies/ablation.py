@@ -178,8 +178,21 @@ COMBINATIONS = (
         ),
         seeds=5,
     ),
+    Factor(
+        "shielded-residual-bound-4",
+        "the combination above with corrections within +-4 m/s^2, not +-0.5",
+        (
+            ("action_space", "shielded_residual"),
+            ("residual_bound", "4"),
+            ("selection", "rmse"),
+            ("margin_cost", "0.5"),
+            ("safety_layer", "true"),
+            ("unsafe_ties", "key"),
+        ),
+    ),
 )
-"""Factors that helped, together, with the 5 seeds on which the targets are judged."""
+"""Factors that helped, together (5 seeds, on which the targets are judged), and one change of
+the chosen combination (3 seeds)."""
 
 CHOSEN = COMBINATIONS[5]
 """The combination the quick profile uses (`study_targets` judges the targets on it): the
