@@ -20,6 +20,7 @@ from aa_viz.studies.ablation import (
     LIMITED,
     LIMITED_FORMAT,
     STUDIES,
+    VARIANTS,
     ablation_tables,
     markdown,
     study_arguments,
@@ -46,8 +47,14 @@ def test_every_study_pins_the_base_and_changes_one_setting():
         assert changed == {k for k, _ in factor.options}
         assert len(changed) == (0 if factor.name == "base" else 1)
     for combination in COMBINATIONS:
-        assert combination.seeds >= 3 and len(combination.options) > 1
+        assert combination.seeds == 5 and len(combination.options) > 1
         assert combination.name not in {f.name for f in FACTORS}
+    chosen = dict(BASE) | dict(CHOSEN.options)
+    for variant in VARIANTS:
+        settings = dict(BASE) | dict(variant.options)
+        assert variant.seeds == 3
+        assert len({k for k in settings if settings[k] != chosen[k]}) == 1
+    assert len({f.name for f in STUDIES}) == len(STUDIES)
     assert CHOSEN in STUDIES and CHOSEN.seeds == 5
 
 

@@ -178,21 +178,8 @@ COMBINATIONS = (
         ),
         seeds=5,
     ),
-    Factor(
-        "shielded-residual-bound-4",
-        "the combination above with corrections within +-4 m/s^2, not +-0.5",
-        (
-            ("action_space", "shielded_residual"),
-            ("residual_bound", "4"),
-            ("selection", "rmse"),
-            ("margin_cost", "0.5"),
-            ("safety_layer", "true"),
-            ("unsafe_ties", "key"),
-        ),
-    ),
 )
-"""Factors that helped, together (5 seeds, on which the targets are judged), and one change of
-the chosen combination (3 seeds)."""
+"""Factors that helped, together, with the 5 seeds on which the targets are judged."""
 
 CHOSEN = COMBINATIONS[5]
 """The combination the quick profile uses (`study_targets` judges the targets on it): the
@@ -200,7 +187,16 @@ shielded residual actor with corrections within +-0.5 m/s^2, the best model by a
 RMSE (among equally unsafe evaluations too, when none is safe), the two-level cost and the safety
 layer."""
 
-STUDIES = (*FACTORS, *COMBINATIONS)
+VARIANTS = (
+    Factor(
+        "shielded-residual-bound-4",
+        "the combination above with corrections within +-4 m/s^2, not +-0.5",
+        tuple((dict(CHOSEN.options) | {"residual_bound": "4"}).items()),
+    ),
+)
+"""The chosen combination with one setting changed (3 seeds each)."""
+
+STUDIES = (*FACTORS, *COMBINATIONS, *VARIANTS)
 """Every study of the ablation, in the table's order."""
 
 LENGTHS = {"quick": 1, "quick3x": 3}
