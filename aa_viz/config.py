@@ -595,6 +595,12 @@ class EnvConfig:
     outputs (the others ignore it): the default is a_max, any acceleration in range; a smaller
     one keeps the random exploration and the learnt policy near the regressor (or the shield).
     Our choice."""
+    style_residual_bounds: tuple[float, ...] = ()
+    """[m/s^2] a residual_bound per style, in the order aggressive, normal, conservative
+    (aa_viz.config.STYLES): each style's agents use their own (EnvConfig.for_style) in place of
+    residual_bound. Empty: residual_bound for every style; giving --residual-bound alone clears
+    them, so that one bound then holds for every style. Our choice, by the ablation
+    (docs/sections/agents.md)."""
     safety_layer: bool = False
     """lower every acceleration an agent commands to the largest one from which braking as fast
     as the action-change limit allows, down to a_min, keeps the headway at or above omega +
@@ -644,6 +650,7 @@ class EnvConfig:
             unit="m/s^2",
             fix="give m/s^2 > 0 (default 4, a_max)",
         )
+        self.check_style_residual_bounds()
         check_bound(self, "omega", HEADWAY, "give the safety headway in seconds (paper: 1)")
         check_range(self, "cost_margin", 0.0, HEADWAY.high, unit="s", fix="give s >= 0 (0)")
         check_range(self, "margin_cost", 0.0, 1.0, fix="give a cost from 0 to 1 (1)")
@@ -658,6 +665,25 @@ class EnvConfig:
         check_range(self, "headway_cap", 0.0, low_open=True, unit="s", fix="give s > 0 (10)")
         for name in ("limit_start_episode", "limit_ramp_episodes", "episode_steps"):
             check_range(self, name, 0, fix="give a whole number >= 0")
+
+    def check_style_residual_bounds(self) -> None:
+        bounds = self.style_residual_bounds
+        fix = (
+            f"give none or {len(STYLES)} bounds > 0 m/s^2, for {', '.join(STYLES)}: e.g. 0.5,0.5,4"
+        )
+        if bounds and len(bounds) != len(STYLES):
+            _fail(self, "style_residual_bounds", f"has {len(bounds)} bounds", fix)
+        span = ACCELERATION.high - ACCELERATION.low
+        if any(not 0.0 < bound <= span for bound in bounds):
+            _fail(self, "style_residual_bounds", f"must be > 0 and <= {span:g} m/s^2", fix)
+
+    def for_style(self, style: str) -> EnvConfig:
+        """The config the agents of `style` train and drive with: with style_residual_bounds,
+        the style's bound as residual_bound and no per-style bounds; else this config."""
+        if not self.style_residual_bounds:
+            return self
+        bound = self.style_residual_bounds[STYLES.index(style)]
+        return dataclasses.replace(self, residual_bound=bound, style_residual_bounds=())
 
 
 ACTOR_INPUTS = 6
@@ -817,9 +843,9 @@ class AgentTrainingConfig:
 
 # `aa-viz train-agents --profile`: (SAC, environment, training) presets. `paper` is Table III as is;
 # `quick` trains the three styles and Ego_DRL (aggressive) on the bundled sample in a few minutes,
-# with the shielded residual actor (corrections within +-0.5 m/s^2), the two-level cost, the safety
-# layer and the best model by after-recovery RMSE, also among equally unsafe evaluations when none
-# is safe (docs/sections/agents.md, the ablation).
+# with the shielded residual actor (corrections within +-0.5 m/s^2, +-4 in conservative), the
+# two-level cost, the safety layer and the best model by after-recovery RMSE, also among equally
+# unsafe evaluations when none is safe (docs/sections/agents.md, the ablation).
 AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
     "paper": (SACConfig(), EnvConfig(), AgentTrainingConfig()),
     "quick": (
@@ -832,6 +858,7 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
             margin_cost=0.5,
             action_space="shielded_residual",
             residual_bound=0.5,
+            style_residual_bounds=(0.5, 0.5, 4.0),
             safety_layer=True,
         ),
         AgentTrainingConfig(
@@ -844,6 +871,14 @@ AGENT_PROFILES: dict[str, tuple[SACConfig, EnvConfig, AgentTrainingConfig]] = {
         ),
     ),
 }
+
+
+def changed(cfg: Any, changes: dict[str, Any]) -> Any:
+    """`dataclasses.replace(cfg, **changes)`, where an EnvConfig's new residual_bound without new
+    style_residual_bounds holds for every style (the per-style bounds are cleared)."""
+    if isinstance(cfg, EnvConfig) and "residual_bound" in changes:
+        changes = {"style_residual_bounds": ()} | changes
+    return dataclasses.replace(cfg, **changes)
 
 
 def replace(cfg: Any, **changes: Any) -> Any:
@@ -900,6 +935,7 @@ __all__ = [
     "SACConfig",
     "StylesConfig",
     "TraceLabelConfig",
+    "changed",
     "field",
     "field_docs",
     "mlp_parameters",

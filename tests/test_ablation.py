@@ -19,6 +19,7 @@ from aa_viz.studies.ablation import (
     FACTORS,
     LIMITED,
     LIMITED_FORMAT,
+    ONE_BOUND,
     STUDIES,
     VARIANTS,
     ablation_tables,
@@ -49,11 +50,11 @@ def test_every_study_pins_the_base_and_changes_one_setting():
     for combination in COMBINATIONS:
         assert combination.seeds == 5 and len(combination.options) > 1
         assert combination.name not in {f.name for f in FACTORS}
-    chosen = dict(BASE) | dict(CHOSEN.options)
+    one_bound = dict(BASE) | dict(ONE_BOUND.options)
     for variant in VARIANTS:
         settings = dict(BASE) | dict(variant.options)
         assert variant.seeds == 3
-        assert len({k for k in settings if settings[k] != chosen[k]}) == 1
+        assert {k for k in settings if settings[k] != one_bound[k]} == {"residual_bound"}
     assert len({f.name for f in STUDIES}) == len(STUDIES)
     assert CHOSEN in STUDIES and CHOSEN.seeds == 5
 
@@ -224,6 +225,8 @@ def test_the_chosen_study_trains_five_seeds_of_the_quick_profile():
             assert str(now).lower() == value, key
         elif isinstance(now, float | int):
             assert now == float(value), key
+        elif isinstance(now, tuple):
+            assert now == tuple(float(v) for v in value.split(",")), key
         else:
             assert now == value, key
 

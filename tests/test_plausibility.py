@@ -33,6 +33,7 @@ from aa_viz.sinks.scene import SceneConfig
 from data_adapters import bounds, highd, openacc, pairs, sample
 from data_adapters.errors import InputError, InvalidValueError
 from data_adapters.pairs import PairsSpec
+from data_adapters.schema import STYLES
 
 FIXTURES = Path(__file__).parent / "fixtures"
 HIGHD = FIXTURES / "highd"
@@ -320,6 +321,8 @@ def test_units_hint_only_repairs_in_the_right_direction():
         (EnvConfig, {"a_min": 4.0, "a_max": -4.0}, "--a-min"),
         (EnvConfig, {"omega": float("nan")}, "--omega"),
         (EnvConfig, {"max_delta_a": 0.0}, "--max-delta-a"),
+        (EnvConfig, {"style_residual_bounds": (0.5, 4.0)}, "--style-residual-bounds"),
+        (EnvConfig, {"style_residual_bounds": (0.5, 0.0, 4.0)}, "--style-residual-bounds"),
         (SACConfig, {"gamma": 1.0}, "--gamma"),
         (SACConfig, {"initial_lambda": "0.5"}, "--initial-lambda"),
         (SACConfig, {"actor_hidden": (60000,) * 3}, "--actor-hidden"),
@@ -363,6 +366,31 @@ def test_option_errors_come_from_the_command_line_parser_too():
         config_from_args(EnvConfig, parser.parse_args(["--dt", "-1"]))
     with pytest.raises(OptionError, match="--a-min"):
         config_from_args(EnvConfig, parser.parse_args(["--a-min", "5", "--a-max", "4"]))
+
+
+def test_one_residual_bound_on_the_command_line_holds_for_every_style():
+    parser = argparse.ArgumentParser()
+    add_config_options(parser, EnvConfig)
+    profile = EnvConfig(residual_bound=0.5, style_residual_bounds=(0.5, 0.5, 4.0))
+    given = config_from_args(EnvConfig, parser.parse_args(["--residual-bound", "1"]), base=profile)
+    assert [given.for_style(s).residual_bound for s in STYLES] == [1.0, 1.0, 1.0]
+    per_style = parser.parse_args(["--style-residual-bounds", "1,2,3", "--residual-bound", "1"])
+    given = config_from_args(EnvConfig, per_style, base=profile)
+    assert given.style_residual_bounds == (1.0, 2.0, 3.0)
+    assert all(type(b) is float for b in given.style_residual_bounds)
+    assert [given.for_style(s).residual_bound for s in STYLES] == [1.0, 2.0, 3.0]
+    kept = config_from_args(EnvConfig, parser.parse_args(["--omega", "1.2"]), base=profile)
+    assert kept.style_residual_bounds == (0.5, 0.5, 4.0)
+
+
+def test_a_style_takes_its_own_residual_bound():
+    cfg = EnvConfig(residual_bound=0.5, style_residual_bounds=(0.5, 2.0, 4.0))
+    conservative = cfg.for_style("conservative")
+    assert (conservative.residual_bound, conservative.style_residual_bounds) == (4.0, ())
+    assert cfg.for_style("normal").residual_bound == 2.0
+    # the others' agents train as under one bound: the same configs, so the same agents
+    assert cfg.for_style("aggressive") == EnvConfig(residual_bound=0.5)
+    assert EnvConfig(residual_bound=1.0).for_style("aggressive") == EnvConfig(residual_bound=1.0)
 
 
 def test_a_switch_takes_true_or_false_and_refuses_anything_else(capsys):

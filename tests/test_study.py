@@ -132,6 +132,24 @@ def test_a_cells_configs_carry_its_settings_and_seed():
     assert "--cost-margin" in str(err.value)
 
 
+def test_a_cell_trains_with_its_styles_residual_bound():
+    per_style = (
+        BASE[0],
+        dataclasses.replace(BASE[1], style_residual_bounds=(0.5, 2.0, 4.0)),
+        BASE[2],
+    )
+    styles = ("aggressive", "normal", "conservative")
+    bounds = {s: Cell(s, "cdrl", 0).configs(per_style)[1].residual_bound for s in styles}
+    assert bounds == {"aggressive": 0.5, "normal": 2.0, "conservative": 4.0}
+    one = Cell("conservative", "cdrl", 0, (("residual_bound", 1.0),)).configs(per_style)[1]
+    assert (one.residual_bound, one.style_residual_bounds) == (1.0, ())
+    grid = parse_grid(["style_residual_bounds=0.5x0.5x4"])
+    assert grid == {"style_residual_bounds": ((0.5, 0.5, 4.0),)}
+    (cell,) = cells(["conservative"], (), [0], grid)
+    assert cell.configs(BASE)[1].residual_bound == 4.0
+    assert cell.key.endswith("__style_residual_bounds=0.5x0.5x4.0")
+
+
 def test_loopback_addresses():
     assert is_loopback(None) and is_loopback("127.0.0.1:6379") and is_loopback("localhost:1")
     assert not is_loopback("10.0.0.5:6379")

@@ -19,7 +19,7 @@ import torch
 from agent_data import HeadwaySeeker, following
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACConfig
-from aa_viz.control.agent_evaluation import evaluate_controllers
+from aa_viz.control.agent_evaluation import evaluate_controllers, load_best
 from aa_viz.control.checkpoint import load_state
 from aa_viz.control.pool import train_agents
 from aa_viz.control.seed_summary import summary
@@ -294,6 +294,27 @@ def test_agents_trained_side_by_side_equal_those_trained_in_turn(tmp_path):
         for run in runs.values()
     ]
     assert tables[0].equals(tables[1])
+
+
+def test_each_styles_agent_trains_and_drives_with_its_own_residual_bound(tmp_path):
+    run = tiny_run(tmp_path / "bounds")
+    env = dataclasses.replace(
+        TINY_ENV, action_space="shielded_residual", style_residual_bounds=(0.5, 2.0, 4.0)
+    )
+    sac = SACConfig(actor_hidden=(8, 8, 8), critic_hidden=(8, 8), random_episodes=2)
+    train_agents(
+        run,
+        ["normal"],
+        sac,
+        env,
+        AgentTrainingConfig(episodes=4, n_envs=2, eval_every=4, ego_drl_styles=()),
+        progress=False,
+    )
+    best = load_best(run.path / "agents/normal/cdrl/seed_0/best")
+    assert best is not None
+    assert (best[0].env_cfg.residual_bound, best[0].env_cfg.style_residual_bounds) == (2.0, ())
+    recorded = run.last_step("train-agents")["config"]["env"]
+    assert recorded["style_residual_bounds"] == [0.5, 2.0, 4.0]
 
 
 def test_evaluate_writes_eval_and_rollout_rows(trained_run):

@@ -10,7 +10,7 @@ import dataclasses
 import typing
 from typing import Any
 
-from aa_viz.config import field_docs
+from aa_viz.config import changed, field_docs
 from aa_viz.errors import OptionError
 
 
@@ -18,8 +18,7 @@ def _dest(prefix: str, name: str) -> str:
     return f"{prefix}_{name}" if prefix else name
 
 
-def _parse_tuple(text: str, default: tuple) -> tuple:
-    kind = type(default[0]) if default else str
+def _parse_tuple(text: str, kind: type) -> tuple:
     try:
         return tuple(kind(part.strip()) for part in text.split(",") if part.strip())
     except ValueError as err:
@@ -52,7 +51,8 @@ def add_config_options(parser: argparse.ArgumentParser, cls: type, prefix: str =
         if isinstance(default, bool):
             kwargs["type"] = _parse_bool
         elif isinstance(default, tuple):
-            kwargs["type"] = lambda s, d=default: _parse_tuple(s, d)
+            kind = typing.get_args(hints[f.name])[0]
+            kwargs["type"] = lambda s, k=kind: _parse_tuple(s, k)
         elif typing.get_origin(hints.get(f.name)) is typing.Literal:
             kwargs["choices"] = list(typing.get_args(hints[f.name]))
         elif default is not None:
@@ -74,7 +74,7 @@ def config_from_args(
         if value is not None:
             changes[f.name] = value
     try:
-        return dataclasses.replace(base, **changes) if base is not None else cls(**changes)
+        return changed(base, changes) if base is not None else cls(**changes)
     except (TypeError, ValueError) as err:
         raise OptionError(
             f"options of {cls.__name__}", str(err), "see --help for each field"

@@ -101,7 +101,10 @@ def load_best(path: Path, device: str = "auto") -> tuple[SACLagrangian, float] |
     state = load_best_state(path)
     sac = config_from_json(SACConfig, state["sac"])
     agent = SACLagrangian(
-        sac, EnvConfig(**state["env"]), bool(state["constrained"]), resolve_device(device)
+        sac,
+        config_from_json(EnvConfig, state["env"]),
+        bool(state["constrained"]),
+        resolve_device(device),
     )
     agent.actor.load_state_dict(state["actor"])
     return agent, float(state["lambda"])

@@ -185,7 +185,7 @@ def train_agents(
             style,
             controller,
             sac_cfg,
-            env_cfg,
+            env_cfg.for_style(style),
             dataclasses.replace(train_cfg, seed=seed),
             resume,
             progress,

@@ -41,6 +41,7 @@ BASE = (
     ("agent_state", "eq7"),
     ("action_space", "acceleration"),
     ("residual_bound", "4"),
+    ("style_residual_bounds", ""),
     ("safety_layer", "false"),
     ("layer_cost", "0"),
     ("unsafe_ties", "first"),
@@ -178,23 +179,45 @@ COMBINATIONS = (
         ),
         seeds=5,
     ),
+    Factor(
+        "shielded-residual-style-bounds",
+        "as above, with corrections within +-4 m/s^2 in conservative (+-0.5 in the others)",
+        (
+            ("action_space", "shielded_residual"),
+            ("residual_bound", "0.5"),
+            ("style_residual_bounds", "0.5,0.5,4"),
+            ("selection", "rmse"),
+            ("margin_cost", "0.5"),
+            ("safety_layer", "true"),
+            ("unsafe_ties", "key"),
+        ),
+        seeds=5,
+    ),
 )
 """Factors that helped, together, with the 5 seeds on which the targets are judged."""
 
-CHOSEN = COMBINATIONS[5]
+ONE_BOUND = COMBINATIONS[5]
+"""The last combination with one residual bound for every style (+-0.5 m/s^2), from which the
+bound's variants change it."""
+CHOSEN = COMBINATIONS[6]
 """The combination the quick profile uses (`study_targets` judges the targets on it): the
-shielded residual actor with corrections within +-0.5 m/s^2, the best model by after-recovery
-RMSE (among equally unsafe evaluations too, when none is safe), the two-level cost and the safety
-layer."""
+shielded residual actor with corrections within +-4 m/s^2 in conservative and +-0.5 m/s^2 in
+aggressive and normal, the best model by after-recovery RMSE (among equally unsafe evaluations
+too, when none is safe), the two-level cost and the safety layer."""
 
-VARIANTS = (
-    Factor(
-        "shielded-residual-bound-4",
-        "the combination above with corrections within +-4 m/s^2, not +-0.5",
-        tuple((dict(CHOSEN.options) | {"residual_bound": "4"}).items()),
-    ),
-)
-"""The chosen combination with one setting changed (3 seeds each)."""
+
+def bound_variant(bound: str) -> Factor:
+    """ONE_BOUND with corrections within +-`bound` m/s^2 in every style."""
+    return Factor(
+        f"shielded-residual-bound-{bound}",
+        f"the fewest-violation ties' combination with corrections within +-{bound} m/s^2, "
+        "not +-0.5, in every style",
+        tuple((dict(ONE_BOUND.options) | {"residual_bound": bound}).items()),
+    )
+
+
+VARIANTS = tuple(bound_variant(bound) for bound in ("1", "2", "4"))
+"""ONE_BOUND with one setting changed (3 seeds each)."""
 
 STUDIES = (*FACTORS, *COMBINATIONS, *VARIANTS)
 """Every study of the ablation, in the table's order."""

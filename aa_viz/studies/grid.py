@@ -13,7 +13,14 @@ import typing
 from dataclasses import dataclass
 from typing import Any
 
-from aa_viz.config import STYLES, AgentTrainingConfig, ConfigValueError, EnvConfig, SACConfig
+from aa_viz.config import (
+    STYLES,
+    AgentTrainingConfig,
+    ConfigValueError,
+    EnvConfig,
+    SACConfig,
+    changed,
+)
 from aa_viz.control.pool import agents_to_train
 from aa_viz.errors import OptionError
 
@@ -49,7 +56,7 @@ def _hint(name: str) -> Any:
 
 def parse_value(text: str, hint: Any, option: str) -> Any:
     """`text` as a value of the annotated type `hint` (float, int, bool, str, a Literal, a tuple
-    of whole numbers joined by TUPLE_SEPARATOR, or an optional one: "none"); OptionError naming
+    of numbers joined by TUPLE_SEPARATOR, or an optional one: "none"); OptionError naming
     `option` otherwise."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     word = text.strip()
@@ -67,10 +74,12 @@ def parse_value(text: str, hint: Any, option: str) -> Any:
             raise bad(f"one of {', '.join(map(str, args))}")
         return word
     if origin is tuple:
+        kind = args[0]
         try:
-            return tuple(int(part) for part in word.split(TUPLE_SEPARATOR))
+            return tuple(kind(part) for part in word.split(TUPLE_SEPARATOR) if part) if word else ()
         except ValueError:
-            raise bad(f"whole numbers joined by {TUPLE_SEPARATOR!r}, e.g. 64x64") from None
+            what = "whole numbers" if kind is int else "numbers"
+            raise bad(f"{what} joined by {TUPLE_SEPARATOR!r}, e.g. 64x64 or 0.5x0.5x4") from None
     if hint is bool:
         if word.lower() not in ("true", "false", "1", "0", "yes", "no"):
             raise bad("true or false")
@@ -166,7 +175,8 @@ class Cell:
     def configs(
         self, base: tuple[SACConfig, EnvConfig, AgentTrainingConfig]
     ) -> tuple[SACConfig, EnvConfig, AgentTrainingConfig]:
-        """The base configs with this cell's settings and seed (one seed, in this process);
+        """The base configs with this cell's settings and seed (one seed, in this process), the
+        environment's for the cell's style (EnvConfig.for_style);
         OptionError naming the cell when a setting makes a config invalid."""
         fields = setting_fields()
         try:
@@ -175,13 +185,13 @@ class Cell:
                 changes = {n: v for n, v in self.settings if fields[n] is type(cfg)}
                 if isinstance(cfg, AgentTrainingConfig):
                     changes |= {"seed": self.seed, "seeds": 1, "workers": 1}
-                out.append(dataclasses.replace(cfg, **changes))
+                out.append(changed(cfg, changes))
         except ConfigValueError as err:
             raise OptionError(
                 f"study cell {self.key}", f"{err.where} {err.problem}", err.fix
             ) from err
         sac, env, train = out
-        return sac, env, train
+        return sac, env.for_style(self.style), train
 
 
 def cells(
