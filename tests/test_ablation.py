@@ -67,6 +67,25 @@ def test_the_study_options_exist_and_parse():
         assert parsed.run == Path("r") or str(parsed.run) == "r"
 
 
+def study_configs(factor, style: str):
+    """The configs the study of `factor` trains its C-DRL cell of `style` with."""
+    from aa_viz.cli import build_parser
+    from aa_viz.commands.agents import agent_configs_from_args
+    from aa_viz.studies.grid import Cell
+
+    args = build_parser().parse_args(study_arguments(Path("r"), "quick", factor))
+    return Cell(style, "cdrl", 0).configs(agent_configs_from_args(args))
+
+
+def test_the_chosen_studys_agents_are_the_one_bound_studies_in_their_bound():
+    # so the 3x targets, on ONE_BOUND, hold the chosen agents in aggressive and normal
+    for style in ("aggressive", "normal"):
+        assert study_configs(CHOSEN, style) == study_configs(ONE_BOUND, style)
+    wide = next(v for v in VARIANTS if dict(v.options)["residual_bound"] == "4")
+    assert study_configs(CHOSEN, "conservative") == study_configs(wide, "conservative")
+    assert study_configs(CHOSEN, "conservative") != study_configs(ONE_BOUND, "conservative")
+
+
 def write_study(run: Path, name: str, rmse: dict[tuple[str, int], list[float | None]]) -> None:
     """A study.parquet with C-DRL rows: (style, seed) -> after-recovery RMSE per test trace (None:
     the trace never reaches omega), final lambda 0.1 * seed, one avoidable violation on seed 2's
@@ -108,7 +127,7 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     write_study(tmp_path, study_name("quick", step), {("normal", 0): [0.5], ("normal", 1): [None]})
     write_study(
         tmp_path,
-        study_name("quick3x", CHOSEN),
+        study_name("quick3x", ONE_BOUND),
         {("normal", 0): [0.04], ("normal", 1): [0.04, None]},
     )
     records = tmp_path / "records"
@@ -117,7 +136,7 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         ("quick", base),
         ("quick", step),
         ("quick", FACTORS[2]),
-        ("quick3x", CHOSEN),
+        ("quick3x", ONE_BOUND),
     ):
         record = study_record(tmp_path, length, factor)
         if record is None:  # FACTORS[2] was not run
@@ -174,7 +193,7 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     assert study_name("quick", FACTORS[2]) in doc["missing"]
     assert study_name("quick", base) not in doc["missing"]
     assert len(doc["per_seed"]) == 7
-    # the chosen study ran at 3x only: its targets there, none at quick length
+    # the 3x targets' study ran, the chosen one did not: targets at 3x, none at quick length
     assert doc["targets"]["quick"] == []
     longer = {t["target"]: t for t in doc["targets"]["quick3x"] if t["style"] == "normal"}
     assert longer["RMSE after recovery <= shielded DNN's"]["met"]  # 0.04 <= 0.15
