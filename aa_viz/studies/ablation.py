@@ -200,7 +200,7 @@ ONE_BOUND = COMBINATIONS[5]
 """The last combination with one residual bound for every style (+-0.5 m/s^2), from which the
 bound's variants change it."""
 CHOSEN = COMBINATIONS[6]
-"""The combination the quick profile uses (`study_targets` judges the targets on it): the
+"""The combination the quick profile uses (the quick length's targets are judged on it): the
 shielded residual actor with corrections within +-4 m/s^2 in conservative and +-0.5 m/s^2 in
 aggressive and normal, the best model by after-recovery RMSE (among equally unsafe evaluations
 too, when none is safe), the two-level cost and the safety layer."""
