@@ -216,7 +216,7 @@ def bound_variant(bound: str) -> Factor:
     )
 
 
-VARIANTS = tuple(bound_variant(bound) for bound in ("1", "4"))
+VARIANTS = tuple(bound_variant(bound) for bound in ("1", "2", "4"))
 """ONE_BOUND with one setting changed (3 seeds each)."""
 
 TARGET_STUDIES = {"quick": CHOSEN, "quick3x": ONE_BOUND}
