@@ -76,7 +76,7 @@ def parse_value(text: str, hint: Any, option: str) -> Any:
     if origin is tuple:
         kind = args[0]
         try:
-            return tuple(kind(part) for part in word.split(TUPLE_SEPARATOR) if part) if word else ()
+            return tuple(kind(part) for part in word.split(TUPLE_SEPARATOR) if part)
         except ValueError:
             what = "whole numbers" if kind is int else "numbers"
             raise bad(f"{what} joined by {TUPLE_SEPARATOR!r}, e.g. 64x64 or 0.5x0.5x4") from None
