@@ -603,13 +603,13 @@ class EnvConfig:
     (docs/sections/agents.md)."""
     safety_layer: bool = False
     """lower every acceleration an agent commands to the largest one from which braking as fast
-    as the action-change limit allows, down to a_min, keeps the headway at or above omega +
-    aa_viz.predictors.shield.CLOSE_CALL_MARGIN over the next 2 s, once it is at or above omega
-    (below omega, a trace that starts too close: no further below), the leader braking as it
-    does or holding its speed (aa_viz.control.env.safety_layer_bound): a safety layer on the
-    actions (Dalal et al. 2018), applied before the step's limits in training, validation and
-    evaluation alike. Off: the paper, the agent alone keeps the constraint. Our choice, by the
-    ablation (docs/sections/agents.md)."""
+    as the action-change limit allows, then at a_min, to a standstill keeps the headway at or
+    above omega + aa_viz.predictors.shield.CLOSE_CALL_MARGIN all the way, once it is at or above
+    omega (below omega, a trace that starts too close: no further below), the leader braking as it
+    does until it stands still or holding its speed, and keeps 1 m to a leader braking at a_min
+    from now (aa_viz.control.safety_layer): a safety layer on the actions (Dalal et al. 2018),
+    applied before the step's limits in training, validation and evaluation alike. Off: the paper,
+    the agent alone keeps the constraint. Our choice, by the ablation (docs/sections/agents.md)."""
     layer_cost: float = 0.0
     """[-] with the safety layer, the agent's cost psi of a step whose executed acceleration the
     layer lowered: the step costs the larger of psi and layer_cost, so the cost critic and the

@@ -9,9 +9,10 @@
     python scripts/render_results.py                         # the docs' block from the JSON
 
 `run` trains each factor's study with `aa-viz study` (resumable: run it again to continue) and
-writes its record, docs/results/ablation/<study>.json (its per-seed rows); `record` writes the
-records of the studies finished in a run; `render` reads the records and the demo's
-docs/results/demo.json (the shielded DNN's figures, the bar)."""
+writes its record, docs/results/ablation/<study>.json (its per-seed rows; those of styles it
+recorded before and did not train now are kept, so a study may train a style at a time);
+`record` writes the records of the studies finished in a run; `render` reads the records and
+the demo's docs/results/demo.json (the shielded DNN's figures, the bar)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ import sys
 from pathlib import Path
 
 from aa_viz.config import STYLES
+from aa_viz.errors import InputError
 from aa_viz.runs import Run
 from aa_viz.studies.ablation import (
     LENGTHS,
@@ -31,6 +33,7 @@ from aa_viz.studies.ablation import (
     ablation_tables,
     limited_reference,
     markdown,
+    merge_records,
     study_arguments,
     study_record,
 )
@@ -55,6 +58,11 @@ def write_record(run: Path, length: str, factor) -> None:
         return
     RECORDS.mkdir(parents=True, exist_ok=True)
     path = RECORDS / f"{doc['study']}.json"
+    if path.is_file():  # the styles recorded before and not trained now are kept
+        try:
+            doc = merge_records(json.loads(path.read_text()), doc, factor)
+        except InputError as err:
+            sys.exit(str(err))
     write_text_atomic(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
     print(f"wrote {path.relative_to(ROOT)} ({len(doc['per_seed'])} seed rows)", flush=True)
 

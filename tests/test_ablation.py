@@ -12,6 +12,8 @@ import polars as pl
 import pytest
 
 from aa_viz.control.agent_evaluation import EVAL_COLUMNS
+from aa_viz.control.safety_layer import RULE as LAYER_RULE
+from aa_viz.errors import InputError
 from aa_viz.studies.ablation import (
     BASE,
     CHOSEN,
@@ -24,6 +26,7 @@ from aa_viz.studies.ablation import (
     VARIANTS,
     ablation_tables,
     markdown,
+    merge_records,
     study_arguments,
     study_name,
     study_record,
@@ -207,6 +210,64 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     assert "0.040 ± 0.000 (n=2) · 0.0 · λ 0.05 · jerk – · 0.5 unrecovered" in text
     assert f"`{study_name('quick', FACTORS[2])}`" in text
     json.dumps(doc, allow_nan=False)  # what the script writes
+
+
+def test_a_study_trained_a_style_at_a_time_keeps_one_record(tmp_path):
+    base = FACTORS[0]
+    name = study_name("quick3x", base)
+    trained = {("normal", 0): [0.2], ("normal", 1): [0.4], ("conservative", 0): [0.5]}
+    write_study(tmp_path, name, trained | {("conservative", 1): [0.5]})
+    earlier = study_record(tmp_path, "quick3x", base)
+    for row in earlier["per_seed"]:  # recorded before the unrecovered traces were counted
+        del row["unrecovered_traces"]
+    earlier["arguments"].remove("--unsafe-ties=first")  # an option added since
+    later = tmp_path / "later"
+    write_study(
+        later, name, {(s, seed): [0.1] for s in ("aggressive", "conservative") for seed in (0, 1)}
+    )
+    merged = merge_records(earlier, study_record(later, "quick3x", base), base)
+    cells = [(r["style"], r["seed"], r["rmse_to_regressor_after"]) for r in merged["per_seed"]]
+    # aggressive and conservative are the later study's, normal the earlier one's
+    assert cells == [
+        ("aggressive", 0, 0.1),
+        ("aggressive", 1, 0.1),
+        ("conservative", 0, 0.1),
+        ("conservative", 1, 0.1),
+        ("normal", 0, 0.2),
+        ("normal", 1, 0.4),
+    ]
+    assert merged["arguments"] == study_arguments(Path("RUN"), "quick3x", base, 2)
+    records = tmp_path / "records"
+    records.mkdir()
+    (records / f"{name}.json").write_text(json.dumps(merged))
+    doc = ablation_tables(records, {"controllers": []})
+    normal = next(r for r in doc["summary"] if r["style"] == "normal")
+    assert normal["rmse_to_regressor_after"] == pytest.approx(0.3)
+    assert (normal["unrecovered_traces"], doc["unrecovered_uncounted"]) == (0.0, [name])
+    earlier["arguments"][earlier["arguments"].index("--cost-margin=0.05")] = "--cost-margin=0"
+    with pytest.raises(InputError, match="--cost-margin=0"):
+        merge_records(earlier, study_record(later, "quick3x", base), base)
+
+
+def test_studies_trained_with_an_earlier_safety_layer_are_named(tmp_path):
+    layered = next(f for f in COMBINATIONS if f.name == "shielded-residual-safety-layer")
+    for name in (study_name("quick", layered), study_name("quick", FACTORS[0])):
+        write_study(tmp_path, name, {("normal", 0): [0.2]})
+    now = study_record(tmp_path, "quick", layered)
+    assert now["safety_layer_rule"] == LAYER_RULE
+    assert "safety_layer_rule" not in study_record(tmp_path, "quick", FACTORS[0])  # no layer
+    earlier = {k: v for k, v in now.items() if k != "safety_layer_rule"}  # recorded before
+    records = tmp_path / "records"
+    records.mkdir()
+    for record in (earlier, study_record(tmp_path, "quick", FACTORS[0])):
+        (records / f"{record['study']}.json").write_text(json.dumps(record))
+    doc = ablation_tables(records, {"controllers": []})
+    assert doc["earlier_layer"] == [study_name("quick", layered)]
+    assert "first rule (it looked 2 s ahead" in markdown(doc)
+    with pytest.raises(InputError, match="safety layer rule 1"):
+        merge_records(earlier, now, layered)
+    (records / f"{now['study']}.json").write_text(json.dumps(now))
+    assert ablation_tables(records, {"controllers": []})["earlier_layer"] == []
 
 
 def test_the_committed_ablation_markdown_is_rendered_from_its_json():

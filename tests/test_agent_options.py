@@ -13,8 +13,6 @@ import polars as pl
 import pytest
 import torch
 from agent_data import HeadwaySeeker, following
-from hypothesis import assume, example, given, settings
-from hypothesis import strategies as st
 
 from aa_viz.config import AgentTrainingConfig, ConfigValueError, EnvConfig, SACConfig
 from aa_viz.control.agent_evaluation import agent_controller
@@ -30,9 +28,9 @@ from aa_viz.control.env import (
     commanded_acceleration,
     obs_names,
     run_episodes,
-    safety_layer_bound,
 )
 from aa_viz.control.sac import SACLagrangian
+from aa_viz.control.safety_layer import safety_layer_bound
 from aa_viz.control.trainer import (
     Loop,
     Trainer,
@@ -44,9 +42,8 @@ from aa_viz.control.trainer import (
 )
 from aa_viz.data.batches import batch_traces
 from aa_viz.driving.drive import drive, predict
-from aa_viz.driving.step import advance, limit_action
 from aa_viz.errors import OptionError
-from aa_viz.predictors.shield import CLOSE_CALL_MARGIN, ShieldParams, shield_controller
+from aa_viz.predictors.shield import ShieldParams, shield_controller
 
 SMALL_SAC = SACConfig(actor_hidden=(16, 16, 16), critic_hidden=(16, 16), random_episodes=0)
 # The action-change limit is on from the first step, so a random action is mostly cut by it.
@@ -306,98 +303,6 @@ def test_a_shielded_residual_action_is_added_to_the_shielded_regressors_accelera
     assert commanded.tolist() == pytest.approx([2.0, -5.25])
     with pytest.raises(OptionError, match="action-space"):
         action_origin(state, cfg, lambda: predict(HeadwaySeeker(), state))
-
-
-def test_the_safety_layer_bound_by_hand():
-    # kept headway omega + 0.01 = 1.01 s, dt 0.08 s, braking ramp 0.24 m/s^2 per step, 25 steps.
-    # Both at 20 m/s, gap 20.2 m (on the level): a = 0 then braking keeps h >= 0, any a > 0
-    # drops it below after the first step, so the bound is 0.
-    # Gap 100 m, both at 20 m/s: the last step binds (t = 2 s): the ramp's sum_i (24.5 - i) i over
-    # i < 25 is 2450, so gap(25) = 100 + 0.24 * 0.0064 * 2450 = 103.7632 - a 2, v(25) = 20 - 0.24
-    # * 0.08 * 300 = 14.24 + 2 a; h = 103.7632 - 1.01 * 14.24 - a (2 + 2.02) >= 0: a <= 22.234
-    state = {
-        "gap": torch.tensor([20.2, 100.0], dtype=torch.float64),
-        "ego_v": torch.tensor([20.0, 20.0], dtype=torch.float64),
-        "rel_v": torch.zeros(2, dtype=torch.float64),
-        "lead_a": torch.zeros(2, dtype=torch.float64),
-    }
-    cfg = EnvConfig(action_space="shielded_residual", safety_layer=True)
-    bound = (103.7632 - 1.01 * 14.24) / 4.02
-    assert safety_layer_bound(state, cfg).tolist() == pytest.approx([0.0, bound], abs=1e-9)
-    origin, action = torch.tensor([2.0, 20.0]), torch.tensor([0.5, 0.5])
-    commanded = commanded_acceleration(action, origin, state, cfg)
-    assert commanded.tolist() == pytest.approx([0.0, 20.5], abs=1e-9)  # lowered / as asked
-    off = EnvConfig(action_space="shielded_residual")
-    assert commanded_acceleration(action, origin, state, off).tolist() == pytest.approx([2.5, 20.5])
-
-
-def one(x: float) -> torch.Tensor:
-    """A batch of one float64 value."""
-    return torch.tensor([x], dtype=torch.float64)
-
-
-def ramp_barrier(start: float, state: dict, cfg: EnvConfig, lead_a: float) -> list[float] | None:
-    """The barrier gap - 1.01 v over the next 25 steps of the one step (advance) when the ego
-    brakes from `start` as fast as the change limit allows, down to a_min, and the leader holds
-    lead_a; None when the ego comes to a stop."""
-    length, dt = 4.5, cfg.dt
-    x, v = one(0.0), state["ego_v"].clone()
-    lead_x, lead_v = float(state["gap"]) + length, float(state["ego_v"] + state["rel_v"])
-    barrier = []
-    for k in range(25):
-        lead_x += lead_v * dt + 0.5 * lead_a * dt * dt
-        lead_v += lead_a * dt
-        a = one(max(start - k * cfg.max_delta_a, cfg.a_min))
-        moved = advance(x, v, a, (one(lead_x), one(length), one(length)), dt)
-        x, v = moved.x, moved.v
-        if float(v) <= 0.0:
-            return None
-        barrier.append(float(moved.gap - (cfg.omega + CLOSE_CALL_MARGIN) * moved.v))
-    return barrier
-
-
-@settings(max_examples=150, deadline=None)
-@given(
-    ego_v=st.floats(12.0, 35.0),
-    headway=st.floats(0.6, 3.0),
-    rel_v=st.floats(-15.0, 3.0),
-    lead_a=st.floats(-4.0, 0.0),
-)
-@example(ego_v=24.35, headway=51.68 / 24.35, rel_v=-14.57, lead_a=-3.07)  # a_min binds
-def test_the_safety_layer_bound_is_the_largest_acceleration_braking_can_still_recover_from(
-    ego_v, headway, rel_v, lead_a
-):
-    # through the one step (advance), the leader braking as the state says: from the bound,
-    # braking as fast as the limit allows (down to a_min) keeps the barrier at 1.01 s at or above
-    # 0 from a headway of 1 s up, and no lower than now below 1 s; from a bit more it does not
-    cfg = EnvConfig(safety_layer=True)
-    state = {
-        "gap": one(headway * ego_v),
-        "ego_v": one(ego_v),
-        "rel_v": one(rel_v),
-        "lead_a": one(lead_a),
-    }
-    below = min(headway * ego_v - (cfg.omega + CLOSE_CALL_MARGIN) * ego_v, 0.0)
-    floor = 0.0 if headway >= cfg.omega else below  # from omega up: regain omega + 0.01 s
-    bound = float(safety_layer_bound(state, cfg))
-    assume(bound > cfg.a_min)  # below: not even a_min throughout holds it (the next test)
-    barrier = ramp_barrier(bound, state, cfg, lead_a)
-    assume(barrier is not None)  # the ramp stops the ego: out of the model
-    assert min(barrier) >= floor - 1e-7
-    above = ramp_barrier(bound + 0.01, state, cfg, lead_a)
-    assert above is not None and min(above) < floor
-
-
-def test_the_safety_layer_brakes_at_a_min_where_nothing_holds_the_level():
-    # both at 30 m/s, gap 30.3 m (on the level), closing at 10 m/s, both braking at a_min = -4:
-    # one step later the gap is 0.8 m shorter and v 0.32 m/s lower, h = -0.8 + 1.01 * 0.32 < 0
-    # whatever the ego does, so the layer asks for less than a_min and the car brakes at a_min
-    cfg = EnvConfig(action_space="shielded_residual", safety_layer=True)
-    state = {"gap": one(30.3), "ego_v": one(30.0), "rel_v": one(-10.0), "lead_a": one(-4.0)}
-    bound = float(safety_layer_bound(state, cfg))
-    assert bound < cfg.a_min
-    commanded = commanded_acceleration(one(0.5), one(0.0), state, cfg)
-    assert float(limit_action(commanded, one(-3.9), one(30.0), cfg, cfg.dt)) == cfg.a_min
 
 
 def test_a_step_the_safety_layer_lowered_costs_the_layer_cost_once_recovered():

@@ -393,6 +393,18 @@ def test_a_style_takes_its_own_residual_bound():
     assert EnvConfig(residual_bound=1.0).for_style("aggressive") == EnvConfig(residual_bound=1.0)
 
 
+def test_an_agent_takes_no_config_with_a_bound_per_style():
+    from aa_viz.control.env import action_bound
+
+    cfg = EnvConfig(
+        action_space="shielded_residual", residual_bound=0.5, style_residual_bounds=(0.5, 2.0, 4.0)
+    )
+    # the shared 0.5 would be a silently wrong bound for normal and conservative
+    with pytest.raises(ValueError, match="for_style"):
+        action_bound(cfg)
+    assert [action_bound(cfg.for_style(s)) for s in STYLES] == [0.5, 2.0, 4.0]
+
+
 def test_a_switch_takes_true_or_false_and_refuses_anything_else(capsys):
     parser = argparse.ArgumentParser()
     add_config_options(parser, EnvConfig)

@@ -5,10 +5,8 @@ One batched torch step serves N traces at once and the gymnasium env."""
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -16,13 +14,14 @@ import torch
 from torch import nn
 
 from aa_viz.config import EnvConfig
+from aa_viz.control.safety_layer import safety_layer_bound
 from aa_viz.data.batches import TraceBatch
 from aa_viz.driving.drive import leader_features, predict
 from aa_viz.driving.physics import gap, headway
 from aa_viz.driving.rewards import RewardConfig, comfort, cost, human_similarity
 from aa_viz.driving.step import advance, limit_action
 from aa_viz.errors import OptionError
-from aa_viz.predictors.shield import CLOSE_CALL_MARGIN, ShieldParams, shield_filter
+from aa_viz.predictors.shield import ShieldParams, shield_filter
 
 OBS_NAMES = ("lead_a", "headway", "ego_v", "rel_v", "prev_a", "psi")
 """State s(t) of Eq. 7: lead acceleration [m/s^2], headway theta [s], ego speed [m/s], relative
@@ -70,10 +69,17 @@ def agent_state(s: dict[str, torch.Tensor], psi: torch.Tensor, cfg: EnvConfig) -
 def action_bound(cfg: EnvConfig) -> float:
     """The actor's outputs lie in [-bound, bound]: max_delta_a [m/s^2 per step] for
     EnvConfig.action_space "delta", residual_bound [m/s^2] for "residual" and
-    "shielded_residual", a_max [m/s^2] for "acceleration" (a_min = -a_max)."""
+    "shielded_residual", a_max [m/s^2] for "acceleration" (a_min = -a_max). A config with
+    per-style bounds is a study's or a run's, not one agent's: resolve it with
+    EnvConfig.for_style first (ValueError otherwise, rather than the shared bound)."""
     if cfg.action_space == "delta":
         return cfg.max_delta_a
     if cfg.action_space in ("residual", "shielded_residual"):
+        if cfg.style_residual_bounds:
+            raise ValueError(
+                f"EnvConfig has a residual bound per style {cfg.style_residual_bounds}: "
+                "give an agent the config of its style, EnvConfig.for_style(style)"
+            )
         return cfg.residual_bound
     return cfg.a_max
 
@@ -109,90 +115,6 @@ def action_origin(
             "run `aa-viz train-regressors RUN`, which fits models/shield_<style>.json",
         )
     return shield_filter(pred, s, shield.omega, shield.decay, cfg.dt)
-
-
-LAYER_HORIZON = 25
-"""[steps] how far ahead safety_layer_bound looks: 2 s at dt 0.08 s, long enough for the
-agents' action-change limit (0.24 m/s^2 per step) to turn any acceleration into braking that
-matches a leader up to a few m/s slower. Our choice."""
-
-
-def safety_layer_bound(s: dict[str, torch.Tensor], cfg: EnvConfig) -> torch.Tensor:
-    """[m/s^2] EnvConfig.safety_layer's largest acceleration in the controller state `s`: the
-    largest a from which braking as fast as the action-change limit allows, down to a_min
-    (a, a - max_delta_a, a - 2 max_delta_a, ..., then a_min), keeps the barrier
-    h = gap - (omega + CLOSE_CALL_MARGIN) v at or above a floor at each of the next LAYER_HORIZON
-    steps, the leader keeping its acceleration when braking and its speed otherwise. The floor is
-    0 where the headway is at or above omega now (inside the margin the layer brakes until the
-    level is regained), and min(h, 0) where it is below omega (a trace that starts too close: no
-    lower than now; the recovery is the controller's). Where even braking at a_min throughout
-    cannot hold the floor, the bound is below a_min (brake as hard as the car can). h(j) falls
-    as a rises, linearly while the ramp's first j steps stay above a_min and piecewise linearly
-    below, so each step's bound is solved exactly and the bound is the least of them. The ramp is
-    not stopped at standstill: below a few m/s the bound is optimistic."""
-    kept = cfg.omega + CLOSE_CALL_MARGIN
-    gap, v = s["gap"].unsqueeze(-1), s["ego_v"].unsqueeze(-1)
-    ramp = _layer_ramp(cfg.dt, cfg.max_delta_a, cfg.a_min, kept, gap.dtype, gap.device)
-    t = ramp.t
-    lead_brake = s["lead_a"].clamp(max=0.0).unsqueeze(-1)
-    gap_j = gap + s["rel_v"].unsqueeze(-1) * t + 0.5 * lead_brake * t * t + ramp.gap
-    v_j = v - ramp.v
-    h = gap - kept * v
-    floor = torch.where(gap >= cfg.omega * v, 0.0, h.clamp(max=0.0))
-    linear = (gap_j - kept * v_j - floor) / ramp.per_a  # the bounds of the unclipped ramp
-    room = gap_j - ramp.gap - kept * v - floor  # h(j) + what the ramp's braking takes from it
-    per_step = torch.where(linear >= ramp.unclipped_from, linear, _clipped(room, ramp))
-    return per_step.amin(dim=-1)
-
-
-def _clipped(room: torch.Tensor, ramp: LayerRamp) -> torch.Tensor:
-    """safety_layer_bound of each step j for the ramp clipped at a_min: the largest a where its
-    braking cost S_j(a) = sum_i w_ji max(a - i rate, a_min) is at most `room`. S_j is convex and
-    piecewise linear between the breakpoints a_min + m rate, so each segment's line lies under it
-    and meets `room` at or above the solution, the segment holding it exactly there: the solution
-    is the least of the lines' crossings (below a_min where even a_min throughout costs more)."""
-    return (room.unsqueeze(-1) * ramp.per_room + ramp.offsets).amin(dim=-1)
-
-
-class LayerRamp(NamedTuple):
-    """safety_layer_bound's constants over the LAYER_HORIZON steps j (last axis) and, for the
-    ramp clipped at a_min, its breakpoints a_min + m rate (axis m)."""
-
-    t: torch.Tensor  # [s] j dt
-    gap: torch.Tensor  # [m] what the unclipped ramp's braking adds to the gap by step j
-    v: torch.Tensor  # [m/s] what it takes from the ego's speed by step j
-    per_a: torch.Tensor  # [s^2] how much h(j) falls per m/s^2 of the first acceleration
-    unclipped_from: torch.Tensor  # [m/s^2] a_min + (j - 1) rate: from here up, no step clips
-    per_room: torch.Tensor  # [1/s^2] 1 / dS_j/da just above each breakpoint m, [j, m]
-    offsets: torch.Tensor  # [m/s^2] breakpoint m - S_j there / that slope: segment m's line
-    # meets `room` at room * per_room + offsets
-
-
-@functools.lru_cache(maxsize=8)
-def _layer_ramp(
-    dt: float, rate: float, a_min: float, kept: float, dtype: torch.dtype, device: torch.device
-) -> LayerRamp:
-    """safety_layer_bound's constants, computed once per configuration. The weight of the ramp's
-    step i in h(j) is w_ji = (j - i - 1/2) dt^2 + kept dt (for i < j): what it moves the ego, and
-    what it changes the speed times kept."""
-    j = torch.arange(1, LAYER_HORIZON + 1, dtype=dtype, device=device)  # steps ahead
-    i = torch.arange(LAYER_HORIZON, dtype=dtype, device=device)  # the ramp's a_i = a - i rate
-    before = i < j.unsqueeze(-1)  # [j, i]: step i is within the first j
-    ramp_x = ((j.unsqueeze(-1) - i - 0.5) * i * before).sum(-1)  # sum_i (j - i - 1/2) i
-    t = j * dt
-    weights = ((j.unsqueeze(-1) - i - 0.5) * dt * dt + kept * dt) * before  # [j, i]
-    breaks = a_min + i * rate  # [m]
-    braking = (breaks.unsqueeze(-1) - i * rate).clamp(min=a_min)  # [m, i]: a_i at a = breaks[m]
-    slopes = weights @ (i <= i.unsqueeze(-1)).to(dtype).T  # [j, m]: steps 0..m unclipped above m
-    return LayerRamp(
-        t=t,
-        gap=rate * dt * dt * ramp_x,
-        v=rate * dt * j * (j - 1) / 2,
-        per_a=0.5 * t * t + kept * t,
-        unclipped_from=a_min + (j - 1) * rate,
-        per_room=1.0 / slopes,
-        offsets=breaks - (weights @ braking.T) / slopes,
-    )
 
 
 def commanded_acceleration(

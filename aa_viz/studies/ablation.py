@@ -19,9 +19,12 @@ import polars as pl
 
 from aa_viz.config import AGENT_PROFILES, STYLES, EnvConfig
 from aa_viz.control.agent_evaluation import regressor_accel, trace_metrics
+from aa_viz.control.env import layered
+from aa_viz.control.safety_layer import RULE as LAYER_RULE
 from aa_viz.control.seed_summary import PER_SEED, per_seed, seed_summary, targets_of
 from aa_viz.control.style_data import load_regressor, load_style_shield, style_batches
 from aa_viz.driving.rollout import simulate
+from aa_viz.errors import InputError
 from aa_viz.predictors.controllers import dnn_controller
 from aa_viz.predictors.shield import shield_controller
 from aa_viz.runs import Run
@@ -280,14 +283,56 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
     seeds = per_seed(pl.read_parquet(path), (), STUDY_FIGURES)
     styles = tuple(s for s in STYLES if s in set(seeds["style"]))
     arguments = study_arguments(Path("RUN"), length, factor, seeds["seed"].n_unique(), styles)
+    layer = {"safety_layer_rule": LAYER_RULE} if "--safety-layer=true" in arguments else {}
     return {
         "format": RECORD_FORMAT,
         "study": study_name(length, factor),
         "length": length,
         "factor": factor.name,
         "arguments": arguments,
+        **layer,
         "per_seed": seeds.to_dicts(),
     }
+
+
+def layer_rule(record: dict[str, Any]) -> int | None:
+    """The safety layer's rule (aa_viz.control.safety_layer.RULE) a study record's agents trained
+    with, None without the layer (records from before the rule was recorded: 1)."""
+    if "--safety-layer=true" not in record["arguments"]:
+        return None
+    return record.get("safety_layer_rule", 1)
+
+
+PARTS = ("--styles=", "--seeds=")
+"""The arguments of a study record that say which of its cells it holds, not how they trained."""
+
+
+def merge_records(
+    earlier: dict[str, Any], record: dict[str, Any], factor: Factor
+) -> dict[str, Any]:
+    """`record` (study_record of a study that trained some styles) with the per-seed rows of
+    `earlier` (the same study's committed record) for the styles it did not train: a study trained
+    in parts, a style at a time, keeps one record, its arguments naming every style it holds.
+    InputError when `earlier` trained with other settings: apart from its styles and seeds, each
+    argument it names must be in `record` (settings added since are passed at their value then)."""
+    settings = [a for a in earlier["arguments"] if not a.startswith(PARTS)]
+    changed = sorted(set(settings) - set(record["arguments"]))
+    if layer_rule(earlier) != layer_rule(record):
+        changed.append(f"safety layer rule {layer_rule(earlier)}")
+    if earlier["study"] != record["study"] or changed:
+        raise InputError(
+            f"docs/results/ablation/{earlier['study']}.json",
+            f"was recorded from other settings than study {record['study']} now ({changed})",
+            "train every style of the study anew (`scripts/ablation.py run RUN`) so that one "
+            "record holds it",
+        )
+    trained = {row["style"] for row in record["per_seed"]}
+    kept = [row for row in earlier["per_seed"] if row["style"] not in trained]
+    rows = sorted(kept + record["per_seed"], key=lambda r: (r["controller"], r["style"], r["seed"]))
+    styles = tuple(s for s in STYLES if s in {row["style"] for row in rows})
+    seeds = len({row["seed"] for row in rows})
+    arguments = study_arguments(Path("RUN"), record["length"], factor, seeds, styles)
+    return record | {"arguments": arguments, "per_seed": rows}
 
 
 def collect(
@@ -295,9 +340,9 @@ def collect(
 ) -> tuple[pl.DataFrame, list[str], list[str]]:
     """The per-seed rows of every study recorded in the folder `records` (<study>.json, as
     study_record writes them), with `length` and `factor` columns; the names of the studies not
-    recorded; and of those recorded before their rows counted the traces that never reach omega
-    (`unrecovered_traces`, there a lower bound: every trace of a seed with no after-recovery
-    RMSE, 0 for the others)."""
+    recorded; and of those with rows recorded before the rows counted the traces that never reach
+    omega (`unrecovered_traces`, in those rows a lower bound: every trace of a seed with no
+    after-recovery RMSE, 0 for the others; a record merged from parts may hold both kinds)."""
     tables, missing, uncounted = [], [], []
     for length in LENGTHS:
         for factor in factors:
@@ -306,13 +351,13 @@ def collect(
             if not path.is_file():
                 missing.append(name)
                 continue
-            rows = pl.DataFrame(json.loads(path.read_text())["per_seed"])
-            if "unrecovered_traces" not in rows.columns:
+            recorded = json.loads(path.read_text())["per_seed"]
+            if any("unrecovered_traces" not in row for row in recorded):
                 uncounted.append(name)
-                never = pl.col("rmse_to_regressor_after").is_null()
-                rows = rows.with_columns(
-                    unrecovered_traces=pl.when(never).then(pl.col("traces")).otherwise(0)
-                )
+            never = pl.col("rmse_to_regressor_after").is_null()
+            lower_bound = pl.when(never).then(pl.col("traces")).otherwise(0)
+            rows = pl.DataFrame([{"unrecovered_traces": None} | row for row in recorded])
+            rows = rows.with_columns(pl.col("unrecovered_traces").fill_null(lower_bound))
             tables.append(
                 rows.select(
                     "controller",
@@ -338,20 +383,23 @@ def limited_reference(
     run: Run, styles: tuple[str, ...] = STYLES, env: EnvConfig = AGENT_PROFILES["quick"][1]
 ) -> dict[str, Any]:
     """The regressor (`dnn`) and the shielded regressor (`shielded_dnn`, with the shield fitted
-    within the agents' limit: what a shielded residual agent acts on) driven as every agent
-    drives, within the action-change limit env.max_delta_a per step (the demo drives them without
-    it), on each style's test traces: per controller and style, evaluate's per-seed figures
-    (PER_SEED). What a controller held to the agents' limit reaches by following the regressor or
-    its shield; `scripts/ablation.py within-limit RUN` commits it as a record."""
+    within the agents' limit: what a shielded residual agent acts on), and that through the
+    agents' safety layer (`layered_shielded_dnn`: what a zero action drives), driven as every
+    agent drives, within the action-change limit env.max_delta_a per step (the demo drives them
+    without it), on each style's test traces: per controller and style, evaluate's per-seed
+    figures (PER_SEED). What a controller held to the agents' limit reaches by following the
+    regressor or its shield; `scripts/ablation.py within-limit RUN` commits it as a record."""
     frames = []
     for style in styles:
         test = style_batches(run, style, "scripts/ablation.py within-limit")["test"]
         ids = list(test.trace_ids)
         following = run.scan("following").filter(pl.col("trace_id").is_in(ids)).collect()
         dnn, shield = load_regressor(run, style), load_style_shield(run, style)
+        shielded = shield_controller(dnn, shield, env.dt)
         controllers = {
             "dnn": dnn_controller(dnn),
-            "shielded_dnn": shield_controller(dnn, shield, env.dt),
+            "shielded_dnn": shielded,
+            "layered_shielded_dnn": lambda s, shielded=shielded: layered(shielded(s), s, env),
         }
         for name, controller in controllers.items():
             rollout = simulate(
@@ -379,6 +427,19 @@ def shield_reference(results: dict[str, Any]) -> list[dict[str, Any]]:
     ]
 
 
+def earlier_layer(records: Path) -> list[str]:
+    """The studies recorded in `records` whose agents trained with an earlier rule of the safety
+    layer than aa_viz.control.safety_layer.RULE (their rows are that layer's)."""
+    names = []
+    for length in LENGTHS:
+        for factor in STUDIES:
+            path = records / f"{study_name(length, factor)}.json"
+            rule = layer_rule(json.loads(path.read_text())) if path.is_file() else None
+            if rule is not None and rule != LAYER_RULE:
+                names.append(study_name(length, factor))
+    return names
+
+
 def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     """The ablation document: per-seed rows and the summary (mean and 95 % interval over seeds)
     per length, factor and style of the studies recorded in `records`, the shield's figures
@@ -391,6 +452,7 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
         "factors": factors,
         "missing": missing,
         "unrecovered_uncounted": uncounted,
+        "earlier_layer": earlier_layer(records),
     }
     doc["shield"] = shield_reference(results)
     limited = records / LIMITED
@@ -441,7 +503,11 @@ def markdown(doc: dict[str, Any]) -> str:
         + " |",
     ]
     limited = {(r["controller"], r["style"]): r for r in doc.get("within_limit", [])}
-    labels_within = (("dnn", "DNN"), ("shielded_dnn", "shielded DNN (fitted within the limit)"))
+    labels_within = (
+        ("dnn", "DNN"),
+        ("shielded_dnn", "shielded DNN (fitted within the limit)"),
+        ("layered_shielded_dnn", "shielded DNN (fitted within the limit) through the safety layer"),
+    )
     for controller, label in labels_within:
         if any((controller, s) in limited for s in STYLES):
             cells = [_limited_cell(limited.get((controller, s))) for s in STYLES]
@@ -469,6 +535,15 @@ def markdown(doc: dict[str, Any]) -> str:
             "Recorded before the traces that never reach 1 s were counted (there the count is "
             "at least the one shown, ≥: the traces of seeds without an RMSE): "
             + ", ".join(f"`{m}`" for m in doc["unrecovered_uncounted"])
+            + ".",
+        ]
+    if doc.get("earlier_layer"):
+        lines += [
+            "",
+            "Trained with the safety layer's first rule (it looked 2 s ahead, the leader keeping "
+            "its acceleration or speed; it now plans to a standstill, the leader braking until it "
+            "stands still, and keeps 1 m to a leader braking at a_min): "
+            + ", ".join(f"`{m}`" for m in doc["earlier_layer"])
             + ".",
         ]
     if doc["missing"]:
