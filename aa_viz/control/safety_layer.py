@@ -2,7 +2,7 @@
 2018): every acceleration an agent commands is lowered to the largest one from which braking as
 fast as the action-change limit allows, then at a_min to a standstill, keeps the headway at or
 above omega + CLOSE_CALL_MARGIN all the way, the leader braking as it does until it stops (or
-holding its speed)."""
+holding its speed), and keeps COLLISION_GAP to a leader braking at a_min from now."""
 
 from __future__ import annotations
 
