@@ -87,6 +87,7 @@ def braking_bound(
     plan = _braking_plan(
         cfg.dt, cfg.max_delta_a, cfg.a_min, cfg.a_max, kept_headway, gap.dtype, gap.device
     )
+    plan = plan.first(steps_to_stop(float(v.max()) if v.numel() else 0.0, cfg, len(plan.t)))
     lead_v = (v + s["rel_v"].unsqueeze(-1)).clamp(min=0.0)
     brake = lead_brake.unsqueeze(-1)
     braking = torch.where(brake < 0.0, lead_v / -brake, math.inf)  # [s] to its standstill
@@ -113,6 +114,20 @@ def braking_bound(
     return torch.where(at_a_min >= plan.starts[0], top, at_a_min)
 
 
+def steps_to_stop(v_max: float, cfg: EnvConfig, steps: int) -> int:
+    """The steps of the braking plan after which an ego at `v_max` [m/s] or slower stands still
+    whatever its first acceleration (`steps` at most; all of them without braking, a_min >= 0):
+    the plan reaches a_min within its segments' count of steps plus one, its accelerations above 0
+    adding at most what a ramp from a_max + rate down to 0 adds, and from there a_min takes
+    |a_min| dt a step off the speed. The steps after are ones the bound does not check."""
+    if cfg.a_min >= 0.0:
+        return steps
+    rate, top = cfg.max_delta_a, max(cfg.a_max, 0.0) + cfg.max_delta_a
+    ramp = math.ceil((cfg.a_max - cfg.a_min) / rate) + 1
+    gained = top * (top / rate + 1.0) / 2.0 * cfg.dt  # [m/s]
+    return min(steps, ramp + math.ceil((v_max + gained) / (-cfg.a_min * cfg.dt)) + 1)
+
+
 class BrakingPlan(NamedTuple):
     """safety_layer_bound's constants over the plan's segments s (the first acceleration a from
     a_min + s rate to a_min + (s + 1) rate: steps i <= s at a - i rate, the later ones at a_min)
@@ -128,6 +143,16 @@ class BrakingPlan(NamedTuple):
     h_slope: torch.Tensor  # [s^2] [S, J]
     h_rest: torch.Tensor  # [m] [S, J]
     search_steps: int  # halvings that find the last holding segment: ceil(log2 S)
+
+    def first(self, steps: int) -> BrakingPlan:
+        """The plan's first `steps` steps ahead."""
+        return self._replace(
+            t=self.t[:steps],
+            **{
+                name: getattr(self, name)[:, :steps]
+                for name in ("v_slope", "v_rest", "h_slope", "h_rest")
+            },
+        )
 
 
 @functools.lru_cache(maxsize=8)
