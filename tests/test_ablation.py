@@ -32,6 +32,7 @@ from aa_viz.studies.ablation import (
     study_record,
     study_targets,
 )
+from aa_viz.studies.runner import CELL_STATE
 from aa_viz.studies.tables import STUDY
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,10 +90,16 @@ def test_the_chosen_studys_agents_are_the_one_bound_studies_in_their_bound():
     assert study_configs(CHOSEN, "conservative") != study_configs(ONE_BOUND, "conservative")
 
 
-def write_study(run: Path, name: str, rmse: dict[tuple[str, int], list[float | None]]) -> None:
+def write_study(
+    run: Path,
+    name: str,
+    rmse: dict[tuple[str, int], list[float | None]],
+    layer_rule: int | None = None,
+) -> None:
     """A study.parquet with C-DRL rows: (style, seed) -> after-recovery RMSE per test trace (None:
     the trace never reaches omega), final lambda 0.1 * seed, one avoidable violation on seed 2's
-    first trace."""
+    first trace; and each cell's cell.json, trained with the safety layer's `layer_rule` (None:
+    without the layer; 1: before the rule was written)."""
     rows = []
     for (style, seed), values in rmse.items():
         for i, value in enumerate(values):
@@ -118,6 +125,13 @@ def write_study(run: Path, name: str, rmse: dict[tuple[str, int], list[float | N
     path = run / "studies" / name / STUDY
     path.parent.mkdir(parents=True)
     table.write_parquet(path)
+    for style, seed in rmse:
+        state = {"configs": {"env": {"safety_layer": layer_rule is not None}}}
+        if layer_rule not in (None, 1):
+            state["safety_layer_rule"] = layer_rule
+        cell = path.parent / f"{style}-cdrl-seed{seed}"
+        cell.mkdir()
+        (cell / CELL_STATE).write_text(json.dumps(state))
 
 
 def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
@@ -251,11 +265,14 @@ def test_a_study_trained_a_style_at_a_time_keeps_one_record(tmp_path):
 
 def test_studies_trained_with_an_earlier_safety_layer_are_named(tmp_path):
     layered = next(f for f in COMBINATIONS if f.name == "shielded-residual-safety-layer")
-    for name in (study_name("quick", layered), study_name("quick", FACTORS[0])):
-        write_study(tmp_path, name, {("normal", 0): [0.2]})
+    write_study(tmp_path, study_name("quick", layered), {("normal", 0): [0.2]}, LAYER_RULE)
+    write_study(tmp_path, study_name("quick", FACTORS[0]), {("normal", 0): [0.2]})
+    before = tmp_path / "before"  # cells trained before they wrote the rule
+    write_study(before, study_name("quick", layered), {("normal", 0): [0.2]}, 1)
     now = study_record(tmp_path, "quick", layered)
     assert now["safety_layer_rule"] == LAYER_RULE
     assert "safety_layer_rule" not in study_record(tmp_path, "quick", FACTORS[0])  # no layer
+    assert study_record(before, "quick", layered)["safety_layer_rule"] == 1
     earlier = {k: v for k, v in now.items() if k != "safety_layer_rule"}  # recorded before
     records = tmp_path / "records"
     records.mkdir()
@@ -265,7 +282,8 @@ def test_studies_trained_with_an_earlier_safety_layer_are_named(tmp_path):
     assert doc["earlier_layer"] == [study_name("quick", layered)]
     assert "first rule (it looked 2 s ahead" in markdown(doc)
     with pytest.raises(InputError, match="safety layer rule 1"):
-        merge_records(earlier, now, layered)
+        merge_records(earlier | {"per_seed": [{"style": "aggressive"}]}, now, layered)
+    assert merge_records(earlier, now, layered) == now  # every style trained anew
     (records / f"{now['study']}.json").write_text(json.dumps(now))
     assert ablation_tables(records, {"controllers": []})["earlier_layer"] == []
 

@@ -25,6 +25,7 @@ from study_data import BASE, STYLES, ray_environment, study_run, write_study_sum
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.agent_evaluation import EVAL_COLUMNS, evaluate_controllers
 from aa_viz.control.pool import train_agents
+from aa_viz.control.safety_layer import RULE as LAYER_RULE
 from aa_viz.errors import OptionError
 from aa_viz.runs import Run
 from aa_viz.sinks.studies import study_figure
@@ -37,7 +38,9 @@ from aa_viz.studies.runner import (
     cell_state,
     is_loopback,
     ray_session,
+    read_state,
     run_study,
+    state_layer_rule,
     write_cell_files,
     write_json,
 )
@@ -280,6 +283,23 @@ def test_the_same_name_with_other_options_is_refused(ray_here, tmp_path):
     with pytest.raises(OptionError) as err:
         run_study(run, found, longer, StudyOptions(name="base", progress=False))
     assert "episodes = 16" in str(err.value) and "--name" in err.value.fix
+
+
+def test_a_cell_trained_under_an_earlier_safety_layer_rule_is_refused(tmp_path):
+    layered = (BASE[0], dataclasses.replace(BASE[1], safety_layer=True), BASE[2])
+    cell = cells(["normal"], (), [0], {})[0]
+    job = CellJob(cell, *cell.configs(layered))
+    state = cell_state(cell, job)
+    assert state_layer_rule(state) == LAYER_RULE
+    write_json(tmp_path / "cell.json", state)
+    assert read_state(tmp_path, job) == state
+    del state["safety_layer_rule"]  # a cell from before the rule was written: rule 1
+    write_json(tmp_path / "cell.json", state)
+    with pytest.raises(OptionError, match="safety layer's rule 1") as err:
+        read_state(tmp_path, job)
+    assert "--name" in err.value.fix
+    plain = CellJob(cell, *cell.configs(BASE))
+    assert state_layer_rule(cell_state(cell, plain)) is None  # no layer, no rule
 
 
 # --- the summary ---------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from aa_viz.errors import InputError
 from aa_viz.predictors.controllers import dnn_controller
 from aa_viz.predictors.shield import shield_controller
 from aa_viz.runs import Run
+from aa_viz.studies.runner import CELL_STATE, state_layer_rule
 from aa_viz.studies.tables import STUDY, STUDY_FIGURES, STUDY_INTERVALS
 
 FORMAT = "aa-viz ablation 1"
@@ -280,10 +281,15 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
     path = run / "studies" / study_name(length, factor) / STUDY
     if not path.is_file():
         return None
-    seeds = per_seed(pl.read_parquet(path), (), STUDY_FIGURES)
+    table = pl.read_parquet(path)
+    seeds = per_seed(table, (), STUDY_FIGURES)
     styles = tuple(s for s in STYLES if s in set(seeds["style"]))
     arguments = study_arguments(Path("RUN"), length, factor, seeds["seed"].n_unique(), styles)
-    layer = {"safety_layer_rule": LAYER_RULE} if "--safety-layer=true" in arguments else {}
+    states = [
+        json.loads((path.parent / c / CELL_STATE).read_text()) for c in table["cell"].unique()
+    ]
+    rules = {state_layer_rule(state) for state in states} - {None}
+    layer = {"safety_layer_rule": min(rules)} if rules else {}  # one, as read_state keeps it
     return {
         "format": RECORD_FORMAT,
         "study": study_name(length, factor),
@@ -297,7 +303,9 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
 
 def layer_rule(record: dict[str, Any]) -> int | None:
     """The safety layer's rule (aa_viz.control.safety_layer.RULE) a study record's agents trained
-    with, None without the layer (records from before the rule was recorded: 1)."""
+    with (as their cells wrote it, aa_viz.studies.runner.state_layer_rule; one study's cells share
+    it, read_state refuses to resume one under another rule), None without the layer (records
+    from before the rule was recorded: 1)."""
     if "--safety-layer=true" not in record["arguments"]:
         return None
     return record.get("safety_layer_rule", 1)
@@ -313,8 +321,13 @@ def merge_records(
     """`record` (study_record of a study that trained some styles) with the per-seed rows of
     `earlier` (the same study's committed record) for the styles it did not train: a study trained
     in parts, a style at a time, keeps one record, its arguments naming every style it holds.
-    InputError when `earlier` trained with other settings: apart from its styles and seeds, each
-    argument it names must be in `record` (settings added since are passed at their value then)."""
+    InputError when rows of `earlier` are kept but it trained with other settings: apart from its
+    styles and seeds, each argument it names must be in `record` (settings added since are passed
+    at their value then), and the safety layer's rule must be the same."""
+    trained = {row["style"] for row in record["per_seed"]}
+    kept = [row for row in earlier["per_seed"] if row["style"] not in trained]
+    if not kept:  # trained anew in every style it held
+        return record
     settings = [a for a in earlier["arguments"] if not a.startswith(PARTS)]
     changed = sorted(set(settings) - set(record["arguments"]))
     if layer_rule(earlier) != layer_rule(record):
@@ -326,8 +339,6 @@ def merge_records(
             "train every style of the study anew (`scripts/ablation.py run RUN`) so that one "
             "record holds it",
         )
-    trained = {row["style"] for row in record["per_seed"]}
-    kept = [row for row in earlier["per_seed"] if row["style"] not in trained]
     rows = sorted(kept + record["per_seed"], key=lambda r: (r["controller"], r["style"], r["seed"]))
     styles = tuple(s for s in STYLES if s in {row["style"] for row in rows})
     seeds = len({row["seed"] for row in rows})

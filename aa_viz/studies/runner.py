@@ -27,6 +27,7 @@ import polars as pl
 
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.env import needs_shield
+from aa_viz.control.safety_layer import RULE as LAYER_RULE
 from aa_viz.control.trainer import METRICS
 from aa_viz.errors import InputError, OptionError
 from aa_viz.progress import Progress
@@ -114,7 +115,9 @@ def study_folder(run: Run, name: str) -> Path:
 
 
 def cell_state(cell: Cell, job: CellJob) -> dict[str, Any]:
-    """cell.json of a cell that has not trained yet."""
+    """cell.json of a cell that has not trained yet (with the safety layer's rule when its agent
+    trains with the layer)."""
+    layer = {"safety_layer_rule": LAYER_RULE} if job.env.safety_layer else {}
     return {
         "cell": cell.key,
         "style": cell.style,
@@ -122,8 +125,17 @@ def cell_state(cell: Cell, job: CellJob) -> dict[str, Any]:
         "seed": cell.seed,
         "settings": {name: format_value(value) for name, value in cell.settings},
         "configs": configs_json(job.sac, job.env, job.train),
+        **layer,
         "segments": [],
     }
+
+
+def state_layer_rule(state: dict[str, Any]) -> int | None:
+    """The safety layer's rule (aa_viz.control.safety_layer.RULE) a cell trained with, None
+    without the layer (cells from before the rule was written: 1)."""
+    if not state["configs"]["env"].get("safety_layer", False):
+        return None
+    return state.get("safety_layer_rule", 1)
 
 
 def configs_json(sac: SACConfig, env: EnvConfig, train: AgentTrainingConfig) -> dict[str, Any]:
@@ -158,6 +170,13 @@ def read_state(folder: Path, job: CellJob) -> dict[str, Any] | None:
                     f"was trained with {name} = {before!r}, this study asks for {value!r}",
                     "give the study another --name, or the profile and options it ran with",
                 )
+    if state_layer_rule(state) not in (None, LAYER_RULE):
+        raise OptionError(
+            f"study cell {job.cell.key}",
+            f"was trained with the safety layer's rule {state_layer_rule(state)}, this code has "
+            f"rule {LAYER_RULE}",
+            "give the study another --name, or delete the cell's folder to train it anew",
+        )
     return state
 
 
