@@ -165,7 +165,7 @@ def test_the_regressor_and_its_shield_within_the_agents_action_limit(evaluated):
 
     limited = limited_reference(evaluated)["rows"]
     assert {(r["controller"], r["style"]) for r in limited} == {
-        (c, s) for c in ("dnn", "shielded_dnn") for s in STYLES
+        (c, s) for c in ("dnn", "shielded_dnn", "layered_shielded_dnn") for s in STYLES
     }
     # a change of 0.24 m/s^2 per 0.08 s step at most: |jerk| <= 3 m/s^3 at every step
     assert max(r["rms_jerk"] for r in limited) <= 3.0 + 1e-9

@@ -10,6 +10,7 @@ docs/results/ablation.json and docs/results/ablation.md from the records."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -400,7 +401,7 @@ def limited_reference(
     without it), on each style's test traces: per controller and style, evaluate's per-seed
     figures (PER_SEED). What a controller held to the agents' limit reaches by following the
     regressor or its shield; `scripts/ablation.py within-limit RUN` commits it as a record."""
-    frames = []
+    frames, with_layer = [], dataclasses.replace(env, safety_layer=True)
     for style in styles:
         test = style_batches(run, style, "scripts/ablation.py within-limit")["test"]
         ids = list(test.trace_ids)
@@ -410,7 +411,9 @@ def limited_reference(
         controllers = {
             "dnn": dnn_controller(dnn),
             "shielded_dnn": shielded,
-            "layered_shielded_dnn": lambda s, shielded=shielded: layered(shielded(s), s, env),
+            "layered_shielded_dnn": lambda s, shielded=shielded: layered(
+                shielded(s), s, with_layer
+            ),
         }
         for name, controller in controllers.items():
             rollout = simulate(
