@@ -14,7 +14,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import polars as pl
 
@@ -283,9 +283,7 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
     if not path.is_file():
         return None
     table = pl.read_parquet(path)
-    seeds = per_seed(table, (), STUDY_FIGURES)
-    styles = tuple(s for s in STYLES if s in set(seeds["style"]))
-    arguments = study_arguments(Path("RUN"), length, factor, seeds["seed"].n_unique(), styles)
+    rows = per_seed(table, (), STUDY_FIGURES).to_dicts()
     states = [
         json.loads((path.parent / c / CELL_STATE).read_text()) for c in table["cell"].unique()
     ]
@@ -296,10 +294,18 @@ def study_record(run: Path, length: str, factor: Factor) -> dict[str, Any] | Non
         "study": study_name(length, factor),
         "length": length,
         "factor": factor.name,
-        "arguments": arguments,
+        "arguments": record_arguments(length, factor, rows),
         **layer,
-        "per_seed": seeds.to_dicts(),
+        "per_seed": rows,
     }
+
+
+def record_arguments(length: str, factor: Factor, rows: list[dict[str, Any]]) -> list[str]:
+    """The `aa-viz study` arguments (the run as RUN) that train the cells of a record's per-seed
+    `rows`: the factor at `length` in their styles, with their number of seeds."""
+    styles = tuple(s for s in STYLES if s in {row["style"] for row in rows})
+    seeds = len({row["seed"] for row in rows})
+    return study_arguments(Path("RUN"), length, factor, seeds, styles)
 
 
 def layer_rule(record: dict[str, Any]) -> int | None:
@@ -341,21 +347,28 @@ def merge_records(
             "record holds it",
         )
     rows = sorted(kept + record["per_seed"], key=lambda r: (r["controller"], r["style"], r["seed"]))
-    styles = tuple(s for s in STYLES if s in {row["style"] for row in rows})
-    seeds = len({row["seed"] for row in rows})
-    arguments = study_arguments(Path("RUN"), record["length"], factor, seeds, styles)
+    arguments = record_arguments(record["length"], factor, rows)
     return record | {"arguments": arguments, "per_seed": rows}
 
 
-def collect(
-    records: Path, factors: tuple[Factor, ...] = STUDIES
-) -> tuple[pl.DataFrame, list[str], list[str]]:
+class Collected(NamedTuple):
+    """What `collect` reads from a folder of study records."""
+
+    seeds: pl.DataFrame  # every recorded study's per-seed rows, with `length` and `factor`
+    missing: list[str]  # the studies not recorded
+    uncounted: list[str]  # those with rows recorded before unrecovered traces were counted
+    earlier_layer: list[str]  # those trained under an earlier rule of the safety layer
+
+
+def collect(records: Path, factors: tuple[Factor, ...] = STUDIES) -> Collected:
     """The per-seed rows of every study recorded in the folder `records` (<study>.json, as
     study_record writes them), with `length` and `factor` columns; the names of the studies not
-    recorded; and of those with rows recorded before the rows counted the traces that never reach
+    recorded; of those with rows recorded before the rows counted the traces that never reach
     omega (`unrecovered_traces`, in those rows a lower bound: every trace of a seed with no
-    after-recovery RMSE, 0 for the others; a record merged from parts may hold both kinds)."""
-    tables, missing, uncounted = [], [], []
+    after-recovery RMSE, 0 for the others; a record merged from parts may hold both kinds); and
+    of those whose agents trained with an earlier rule of the safety layer than
+    aa_viz.control.safety_layer.RULE (their rows are that layer's)."""
+    tables, missing, uncounted, earlier = [], [], [], []
     for length in LENGTHS:
         for factor in factors:
             name = study_name(length, factor)
@@ -363,7 +376,10 @@ def collect(
             if not path.is_file():
                 missing.append(name)
                 continue
-            recorded = json.loads(path.read_text())["per_seed"]
+            record = json.loads(path.read_text())
+            if layer_rule(record) not in (None, LAYER_RULE):
+                earlier.append(name)
+            recorded = record["per_seed"]
             if any("unrecovered_traces" not in row for row in recorded):
                 uncounted.append(name)
             never = pl.col("rmse_to_regressor_after").is_null()
@@ -382,8 +398,8 @@ def collect(
                 )
             )
     if not tables:
-        return pl.DataFrame(), missing, uncounted
-    return pl.concat(tables, how="vertical_relaxed"), missing, uncounted
+        return Collected(pl.DataFrame(), missing, uncounted, earlier)
+    return Collected(pl.concat(tables, how="vertical_relaxed"), missing, uncounted, earlier)
 
 
 LIMITED_FORMAT = "aa-viz ablation within-limit 1"
@@ -441,32 +457,19 @@ def shield_reference(results: dict[str, Any]) -> list[dict[str, Any]]:
     ]
 
 
-def earlier_layer(records: Path) -> list[str]:
-    """The studies recorded in `records` whose agents trained with an earlier rule of the safety
-    layer than aa_viz.control.safety_layer.RULE (their rows are that layer's)."""
-    names = []
-    for length in LENGTHS:
-        for factor in STUDIES:
-            path = records / f"{study_name(length, factor)}.json"
-            rule = layer_rule(json.loads(path.read_text())) if path.is_file() else None
-            if rule is not None and rule != LAYER_RULE:
-                names.append(study_name(length, factor))
-    return names
-
-
 def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     """The ablation document: per-seed rows and the summary (mean and 95 % interval over seeds)
     per length, factor and style of the studies recorded in `records`, the shield's figures
     from the demo's `results`, which studies are missing, and the targets as the study of
     TARGET_STUDIES meets them per length (`targets`: length -> rows; quick's are judged)."""
-    seeds, missing, uncounted = collect(records)
+    seeds, missing, uncounted, earlier = collect(records)
     factors = [{"name": f.name, "label": f.label, "options": dict(f.options)} for f in STUDIES]
     doc: dict[str, Any] = {
         "format": FORMAT,
         "factors": factors,
         "missing": missing,
         "unrecovered_uncounted": uncounted,
-        "earlier_layer": earlier_layer(records),
+        "earlier_layer": earlier,
     }
     doc["shield"] = shield_reference(results)
     limited = records / LIMITED
