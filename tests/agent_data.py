@@ -41,8 +41,7 @@ def following(
         lead_x=(pl.col("lead_v") * dt).cum_sum().over("i") + 20.0 * headway0 + LENGTH,
         ego_x=pl.col("step") * dt * 20.0 + dt * 20.0,
     )
-    frame = frame.with_columns(gap=pl.col("lead_x") - pl.col("ego_x") - LENGTH)
-    return frame.with_columns(
+    frame = frame.with_columns(
         trace_id=pl.format("toy:{}", pl.col("i")),
         recording_id=pl.lit("toy"),
         follower_id=pl.col("i") + 100,
@@ -50,14 +49,23 @@ def following(
         step=pl.col("step").cast(pl.Int32),
         ego_length=pl.lit(LENGTH),
         lead_length=pl.lit(LENGTH),
-        headway=pl.col("gap") / pl.col("ego_v"),
-        rel_v=pl.col("lead_v") - pl.col("ego_v"),
-        lead_a_lag1=pl.col("lead_a").shift(1).over("i"),
-        lead_a_lag2=pl.col("lead_a").shift(2).over("i"),
-        lead_v_lag1=pl.col("lead_v").shift(1).over("i"),
-        lead_v_lag2=pl.col("lead_v").shift(2).over("i"),
         vehicle_class=pl.lit("car"),
     ).drop("i", "amp")
+    return with_following_columns(frame)
+
+
+def with_following_columns(frame: pl.DataFrame) -> pl.DataFrame:
+    """`frame` with what follows from its positions and speeds: gap, headway, relative speed and
+    the leader's lags per trace."""
+    frame = frame.with_columns(gap=pl.col("lead_x") - pl.col("ego_x") - LENGTH)
+    return frame.with_columns(
+        headway=pl.col("gap") / pl.col("ego_v"),
+        rel_v=pl.col("lead_v") - pl.col("ego_v"),
+        lead_a_lag1=pl.col("lead_a").shift(1).over("trace_id"),
+        lead_a_lag2=pl.col("lead_a").shift(2).over("trace_id"),
+        lead_v_lag1=pl.col("lead_v").shift(1).over("trace_id"),
+        lead_v_lag2=pl.col("lead_v").shift(2).over("trace_id"),
+    )
 
 
 class HeadwaySeeker(nn.Module):

@@ -8,7 +8,7 @@ import numpy as np
 import polars as pl
 import pytest
 import torch
-from agent_data import LENGTH, HeadwaySeeker, following
+from agent_data import LENGTH, HeadwaySeeker, following, with_following_columns
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
@@ -159,17 +159,8 @@ def stopping_leader(speed: float, brake: float, headway0: float, steps: int = 25
     frame = frame.with_columns(
         lead_x=pl.Series(lead_x), lead_v=pl.Series(lead_v), lead_a=pl.Series(lead_a)
     )
-    frame = frame.with_columns(
-        ego_v=pl.lit(speed), ego_x=pl.col("step") * dt * speed + dt * speed
-    ).with_columns(gap=pl.col("lead_x") - pl.col("ego_x") - LENGTH)
-    return frame.with_columns(
-        headway=pl.col("gap") / pl.col("ego_v"),
-        rel_v=pl.col("lead_v") - pl.col("ego_v"),
-        lead_a_lag1=pl.col("lead_a").shift(1),
-        lead_a_lag2=pl.col("lead_a").shift(2),
-        lead_v_lag1=pl.col("lead_v").shift(1),
-        lead_v_lag2=pl.col("lead_v").shift(2),
-    )
+    frame = frame.with_columns(ego_v=pl.lit(speed), ego_x=pl.col("step") * dt * speed + dt * speed)
+    return with_following_columns(frame)
 
 
 @pytest.mark.parametrize(
