@@ -22,6 +22,7 @@ from aa_viz.config import AgentTrainingConfig, EnvConfig, RegressorConfig, SACCo
 from aa_viz.control.agent_evaluation import evaluate_controllers, load_best
 from aa_viz.control.checkpoint import load_state
 from aa_viz.control.pool import train_agents
+from aa_viz.control.safety_layer import RULE as LAYER_RULE
 from aa_viz.control.seed_summary import summary
 from aa_viz.control.style_data import load_style_shield, style_batches, style_trace_ids
 from aa_viz.control.trainer import measured_violations, selection_score, train_agent
@@ -131,6 +132,27 @@ def test_resume_with_other_settings_names_the_option(tmp_path, change, option):
     with pytest.raises(OptionError, match=option) as info:
         train_agent(*args, sac2, env2, cfg2, resume=True, progress=False)
     assert "checkpoint" in str(info.value) and "without --resume" in str(info.value)
+
+
+@pytest.mark.parametrize("saved_rule", [1, "absent"])
+def test_resume_refuses_a_checkpoint_of_an_earlier_safety_layer(tmp_path, saved_rule):
+    batch = batch_traces(following(n_traces=3, steps=20))
+    cfg = AgentTrainingConfig(episodes=4, n_envs=4, eval_every=4, checkpoint_every=2)
+    sac = SACConfig(actor_hidden=(16, 16), critic_hidden=(16,), random_episodes=2, batch_size=16)
+    env = dataclasses.replace(TINY_ENV, safety_layer=True)
+    args = (batch.select([0, 1]), batch.select([2]), HeadwaySeeker(), tmp_path, sac, env)
+    train_agent(*args, cfg, progress=False)
+    path = tmp_path / "checkpoint.json"
+    doc = json.loads(path.read_text())
+    assert doc["state"]["settings"]["safety_layer_rule"] == LAYER_RULE
+    if saved_rule == "absent":  # a checkpoint from before the rule was written: the first rule
+        del doc["state"]["settings"]["safety_layer_rule"]
+    else:
+        doc["state"]["settings"]["safety_layer_rule"] = saved_rule
+    path.write_text(json.dumps(doc))
+    with pytest.raises(OptionError, match="safety layer's rule 1") as info:
+        train_agent(*args, dataclasses.replace(cfg, episodes=8), resume=True, progress=False)
+    assert str(path) in str(info.value) and "without --resume" in str(info.value)
 
 
 def assert_same_agent(a: Path, b: Path) -> None:

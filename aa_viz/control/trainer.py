@@ -30,6 +30,7 @@ from aa_viz.control.env import (
     run_episodes,
 )
 from aa_viz.control.sac import SACLagrangian
+from aa_viz.control.safety_layer import RULE as LAYER_RULE
 from aa_viz.data.batches import TraceBatch
 from aa_viz.errors import ModelFileError, OptionError
 from aa_viz.predictors.shield import ShieldParams
@@ -308,12 +309,14 @@ class Trainer:
         return metrics
 
     def settings(self) -> dict:
-        """The options a checkpoint can only be resumed with: the SAC and environment configs and
-        the parallel slots (they fix every tensor's shape and meaning), as JSON values."""
+        """The options a checkpoint can only be resumed with: the SAC and environment configs, the
+        parallel slots (they fix every tensor's shape and meaning) and the safety layer's rule
+        (None without the layer), as JSON values."""
         doc = {
             "sac": dataclasses.asdict(self.sac_cfg),
             "env": dataclasses.asdict(self.env_cfg),
             "n_envs": self.train_cfg.n_envs,
+            "safety_layer_rule": LAYER_RULE if self.env_cfg.safety_layer else None,
         }
         return json.loads(json.dumps(doc))
 
@@ -392,6 +395,14 @@ class Trainer:
                 f"option --n-envs {now['n_envs']}",
                 f"differs from the checkpoint's {saved['n_envs']} ({where})",
                 "resume with --n-envs as it was, or train afresh without --resume",
+            )
+        layer = saved["env"].get("safety_layer", False)  # checkpoints from before the rule: 1
+        rule = saved.get("safety_layer_rule", 1 if layer else None)
+        if rule != now["safety_layer_rule"]:
+            raise OptionError(
+                f"checkpoint {where}",
+                f"was trained with the safety layer's rule {rule}, this code has rule {LAYER_RULE}",
+                "train afresh without --resume (the agent learnt under another layer)",
             )
 
     def metrics(self) -> pl.DataFrame:
