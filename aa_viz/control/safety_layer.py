@@ -24,6 +24,17 @@ RULE = 2
 """The layer's rule, recorded with the studies that train with it: 1 looked 2 s ahead, the leader
 keeping its acceleration (braking) or its speed; 2 plans to a standstill, the leader braking until
 it stands still, and keeps COLLISION_GAP to a leader braking at a_min."""
+
+
+def written_rule(layer: bool, written: int | None) -> int | None:
+    """The rule an agent trained with, from what its file wrote (a cell's cell.json, a checkpoint's
+    settings, a study record): None without the layer (`layer` False); else `written`, or 1 where
+    the file is from before the rule was written."""
+    if not layer:
+        return None
+    return 1 if written is None else written
+
+
 COLLISION_GAP = 1.0
 """[m] the gap safety_layer_bound keeps to a leader braking as hard as the ego can, down to a
 standstill: room for the leader's recorded-position noise (0.1 m a step, CLOSE_CALL_MARGIN) many

@@ -31,6 +31,7 @@ from aa_viz.control.env import (
 )
 from aa_viz.control.sac import SACLagrangian
 from aa_viz.control.safety_layer import RULE as LAYER_RULE
+from aa_viz.control.safety_layer import written_rule
 from aa_viz.data.batches import TraceBatch
 from aa_viz.errors import ModelFileError, OptionError
 from aa_viz.predictors.shield import ShieldParams
@@ -396,8 +397,7 @@ class Trainer:
                 f"differs from the checkpoint's {saved['n_envs']} ({where})",
                 "resume with --n-envs as it was, or train afresh without --resume",
             )
-        layer = saved["env"].get("safety_layer", False)  # checkpoints from before the rule: 1
-        rule = saved.get("safety_layer_rule", 1 if layer else None)
+        rule = written_rule(saved["env"].get("safety_layer", False), saved.get("safety_layer_rule"))
         if rule != now["safety_layer_rule"]:
             raise OptionError(
                 f"checkpoint {where}",

@@ -22,6 +22,7 @@ from aa_viz.config import AGENT_PROFILES, STYLES, EnvConfig
 from aa_viz.control.agent_evaluation import regressor_accel, trace_metrics
 from aa_viz.control.env import layered
 from aa_viz.control.safety_layer import RULE as LAYER_RULE
+from aa_viz.control.safety_layer import written_rule
 from aa_viz.control.seed_summary import PER_SEED, per_seed, seed_summary, targets_of
 from aa_viz.control.style_data import load_regressor, load_style_shield, style_batches
 from aa_viz.driving.rollout import simulate
@@ -313,9 +314,8 @@ def layer_rule(record: dict[str, Any]) -> int | None:
     with (as their cells wrote it, aa_viz.studies.runner.state_layer_rule; one study's cells share
     it, read_state refuses to resume one under another rule), None without the layer (records
     from before the rule was recorded: 1)."""
-    if "--safety-layer=true" not in record["arguments"]:
-        return None
-    return record.get("safety_layer_rule", 1)
+    layer = "--safety-layer=true" in record["arguments"]
+    return written_rule(layer, record.get("safety_layer_rule"))
 
 
 PARTS = ("--styles=", "--seeds=")

@@ -28,6 +28,7 @@ import polars as pl
 from aa_viz.config import AgentTrainingConfig, EnvConfig, SACConfig
 from aa_viz.control.env import needs_shield
 from aa_viz.control.safety_layer import RULE as LAYER_RULE
+from aa_viz.control.safety_layer import written_rule
 from aa_viz.control.trainer import METRICS
 from aa_viz.errors import InputError, OptionError
 from aa_viz.progress import Progress
@@ -133,9 +134,8 @@ def cell_state(cell: Cell, job: CellJob) -> dict[str, Any]:
 def state_layer_rule(state: dict[str, Any]) -> int | None:
     """The safety layer's rule (aa_viz.control.safety_layer.RULE) a cell trained with, None
     without the layer (cells from before the rule was written: 1)."""
-    if not state["configs"]["env"].get("safety_layer", False):
-        return None
-    return state.get("safety_layer_rule", 1)
+    layer = state["configs"]["env"].get("safety_layer", False)
+    return written_rule(layer, state.get("safety_layer_rule"))
 
 
 def configs_json(sac: SACConfig, env: EnvConfig, train: AgentTrainingConfig) -> dict[str, Any]:
