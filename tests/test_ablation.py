@@ -82,7 +82,8 @@ def study_configs(factor, style: str):
 
 
 def test_the_chosen_studys_agents_are_the_one_bound_studies_in_their_bound():
-    # so the 3x targets, on ONE_BOUND, hold the chosen agents in aggressive and normal
+    # so the one-bound rows hold the chosen agents in aggressive and normal, the +-4 row in
+    # conservative
     for style in ("aggressive", "normal"):
         assert study_configs(CHOSEN, style) == study_configs(ONE_BOUND, style)
     wide = next(v for v in VARIANTS if dict(v.options)["residual_bound"] == "4")
@@ -144,8 +145,9 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     write_study(tmp_path, study_name("quick", step), {("normal", 0): [0.5], ("normal", 1): [None]})
     write_study(
         tmp_path,
-        study_name("quick3x", ONE_BOUND),
+        study_name("quick3x", CHOSEN),
         {("normal", 0): [0.04], ("normal", 1): [0.04, None]},
+        layer_rule=LAYER_RULE,
     )
     records = tmp_path / "records"
     records.mkdir()
@@ -153,7 +155,7 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
         ("quick", base),
         ("quick", step),
         ("quick", FACTORS[2]),
-        ("quick3x", ONE_BOUND),
+        ("quick3x", CHOSEN),
     ):
         record = study_record(tmp_path, length, factor)
         if record is None:  # FACTORS[2] was not run
@@ -210,7 +212,7 @@ def test_the_table_gives_mean_and_interval_over_seeds(tmp_path):
     assert study_name("quick", FACTORS[2]) in doc["missing"]
     assert study_name("quick", base) not in doc["missing"]
     assert len(doc["per_seed"]) == 7
-    # the 3x targets' study ran, the chosen one did not: targets at 3x, none at quick length
+    # the chosen study ran at 3x, not at quick length: targets at 3x, none at quick length
     assert doc["targets"]["quick"] == []
     longer = {t["target"]: t for t in doc["targets"]["quick3x"] if t["style"] == "normal"}
     assert longer["RMSE after recovery <= shielded DNN's"]["met"]  # 0.04 <= 0.15

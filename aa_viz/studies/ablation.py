@@ -206,7 +206,7 @@ ONE_BOUND = COMBINATIONS[5]
 """The last combination with one residual bound for every style (+-0.5 m/s^2), from which the
 bound's variants change it."""
 CHOSEN = COMBINATIONS[6]
-"""The combination the quick profile uses (the quick length's targets are judged on it): the
+"""The combination the quick profile uses (the targets are judged on it at each length): the
 shielded residual actor with corrections within +-4 m/s^2 in conservative and +-0.5 m/s^2 in
 aggressive and normal, the best model by after-recovery RMSE (among equally unsafe evaluations
 too, when none is safe), the two-level cost and the safety layer."""
@@ -224,11 +224,6 @@ def bound_variant(bound: str) -> Factor:
 
 VARIANTS = tuple(bound_variant(bound) for bound in ("1", "2", "4"))
 """ONE_BOUND with one setting changed (3 seeds each)."""
-
-TARGET_STUDIES = {"quick": CHOSEN, "quick3x": ONE_BOUND}
-"""The study each length's targets are judged on: at quick length the chosen one; at 3x the last
-one with a single bound, whose agents in aggressive and normal are the chosen one's (the same
-configs there, EnvConfig.for_style)."""
 
 STUDIES = (*FACTORS, *COMBINATIONS, *VARIANTS)
 """Every study of the ablation, in the table's order."""
@@ -461,7 +456,7 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     """The ablation document: per-seed rows and the summary (mean and 95 % interval over seeds)
     per length, factor and style of the studies recorded in `records`, the shield's figures
     from the demo's `results`, which studies are missing, and the targets as the study of
-    TARGET_STUDIES meets them per length (`targets`: length -> rows; quick's are judged)."""
+    CHOSEN meets them per length (`targets`: length -> rows; quick's are judged)."""
     seeds, missing, uncounted, earlier = collect(records)
     factors = [{"name": f.name, "label": f.label, "options": dict(f.options)} for f in STUDIES]
     doc: dict[str, Any] = {
@@ -479,9 +474,7 @@ def ablation_tables(records: Path, results: dict[str, Any]) -> dict[str, Any]:
     keys = ("length", "factor")
     summary = seed_summary(seeds, keys, tuple(STUDY_FIGURES), STUDY_INTERVALS)
     doc |= {"per_seed": seeds.to_dicts(), "summary": summary.to_dicts()}
-    targets = {
-        length: study_targets(doc, length, TARGET_STUDIES[length].name) for length in LENGTHS
-    }
+    targets = {length: study_targets(doc, length, CHOSEN.name) for length in LENGTHS}
     return doc | {"targets": targets}
 
 
